@@ -1,0 +1,133 @@
+"""Command line: ``jaxgran coefficients ...`` (see ``jaxgran --help``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+DESCRIPTIONS = {
+    "delta_star": ("Δ*", "energy injection of gas–gas collisions, Eq. (1.17)"),
+    "delta0_star": ("Δ0*", "energy injection of tracer–gas collisions, λΔ*"),
+    "gamma0": ("γ0", "temperature ratio T0/T, root of ζ0* = 0 (2.6.2)"),
+    "theta": ("θ", "μ/γ0"),
+    "chi": ("χ", "gas pair correlation at contact (4.11)"),
+    "chi0": ("χ0", "tracer–gas pair correlation at contact (4.12)"),
+    "pstar": ("p*", "reduced pressure (1.13.1b)"),
+    "zeta0": ("ζ0*", "tracer cooling rate at γ0 (residual, ≈ 0)"),
+    "nu_D": ("ν_D*", "momentum relaxation frequency (4.7)"),
+    "dgamma0": ("Δ̃*∂γ0/∂Δ̃*", "slow-manifold slope (a16)"),
+    "X0": ("X0*", "Eq. (4.8)"),
+    "Y0": ("Y0*", "Eq. (4.9)"),
+    "D0": ("D0*", "tracer diffusion coefficient (4.4)"),
+    "DT": ("D_T*", "thermal diffusion coefficient (4.5)"),
+    "D": ("D*", "mutual diffusion coefficient (4.6)"),
+    "Dtilde": ("D̃*", "dilute limit (4.19)"),
+    "Dptilde": ("D̃p*", "dilute limit (4.20)"),
+    "DTtilde": ("D̃T*", "dilute limit (4.21)"),
+    "Lambda": ("Λ", "thermal diffusion factor (6.3); Λ/|g*| if |g*| = inf"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """Errors as one line on stderr, exit status 2."""
+
+    def error(self, message):
+        sys.stderr.write(f"jaxgran: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _add_params(parser):
+    parser.add_argument("--alpha", type=float, required=True, help="gas restitution α in (0, 1]")
+    parser.add_argument("--alpha0", type=float, help="tracer restitution α0 (default: --alpha)")
+    parser.add_argument("--size-ratio", type=float, default=1.0, help="ω = σ0/σ (default 1)")
+    parser.add_argument("--mass-ratio", type=float, default=1.0, help="μ = m0/m (default 1)")
+    parser.add_argument("--phi", type=float, default=0.0, help="solid fraction φ (default 0)")
+    parser.add_argument("--lam", type=float, default=1.0, help="λ = Δ0/Δ (default 1)")
+    parser.add_argument(
+        "--gstar", type=float, default=0.0, help="reduced gravity g* (default 0; inf/-inf allowed)"
+    )
+
+
+def _params(args):
+    from .params import Params
+
+    return Params(
+        alpha=args.alpha,
+        alpha0=args.alpha if args.alpha0 is None else args.alpha0,
+        size_ratio=args.size_ratio,
+        mass_ratio=args.mass_ratio,
+        phi=args.phi,
+        lam=args.lam,
+        gstar=args.gstar,
+    )
+
+
+def _coefficients(args):
+    from .theory import coefficients
+
+    p = _params(args)
+    values = {k: float(v) for k, v in coefficients(p).items()}
+    if args.json:
+        print(json.dumps(values))
+        return
+    print(
+        f"α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
+        f"φ={p.phi:g} λ={p.lam:g} g*={p.gstar:g}"
+    )
+    for key, value in values.items():
+        symbol, text = DESCRIPTIONS[key]
+        print(f"  {key:<12}{symbol:<13}{value:>+22.15e}   {text}")
+
+
+def build_parser():
+    parser = _Parser(prog="jaxgran", description="Tracer diffusion in the Δ-model granular gas.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    coef = sub.add_parser("coefficients", help="all reduced coefficients at one parameter point")
+    _add_params(coef)
+    coef.add_argument("--json", action="store_true", help="print one JSON object")
+    coef.set_defaults(run=_coefficients)
+    return parser
+
+
+def _is_number(token):
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _join_negative_values(argv):
+    """``--gstar -inf`` → ``--gstar=-inf``: argparse takes "-inf" or "-1e3" for an option."""
+    out = []
+    for token in argv:
+        if (
+            out
+            and out[-1].startswith("--")
+            and "=" not in out[-1]
+            and token.startswith("-")
+            and _is_number(token)
+        ):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(_join_negative_values(argv))
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    try:
+        args.run(args)
+    except ValueError as err:
+        sys.stderr.write(f"jaxgran: error: {err}\n")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

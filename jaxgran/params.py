@@ -1,0 +1,76 @@
+"""The parameter container: one pytree that can be ``jit``-ted, ``vmap``-ped and ``grad``-ed."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import jax
+
+__all__ = ["Params"]
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Params:
+    """Parameters of a tracer (species 0) in a Δ-model granular gas.
+
+    ============  ======  ==================================================  ===============
+    field         symbol  meaning                                             domain
+    ============  ======  ==================================================  ===============
+    alpha         α       gas–gas coefficient of restitution                  (0, 1]
+    alpha0        α0      tracer–gas coefficient of restitution               (0, 1]
+    size_ratio    ω       σ0/σ                                                (0, ∞)
+    mass_ratio    μ       m0/m                                                (0, ∞)
+    phi           φ       solid fraction, Eq. (1.14): φ = π n σ²/4 in 2-D     [0, π/(2√3))
+    lam           λ       Δ0/Δ, so that Δ0* = λ Δ*                            [0, ∞)
+    gstar         g*      reduced gravity of Eq. (6.2) (0: none; ±inf: only   any, ±inf
+                          gravity, the thermalized limit of Eq. (6.5b))
+    d             d       dimension (static); only d = 2 is implemented
+    ============  ======  ==================================================  ===============
+
+    Every field but ``d`` is a pytree leaf (a float or an array), so ``jax.grad`` of a
+    theory function with respect to ``p`` returns a ``Params`` of partial derivatives and
+    ``jax.vmap`` maps over a ``Params`` whose leaves are arrays. The values are checked
+    when a theory function uses them (see :mod:`jaxgran.checks`), not here, so that a
+    ``Params`` can also carry ``vmap`` axis specifications.
+
+    >>> p = Params(alpha=0.8, alpha0=0.8, size_ratio=2.0, mass_ratio=4.0, phi=0.1)
+    >>> p.replace(lam=0.5).lam
+    0.5
+    """
+
+    alpha: float = 1.0
+    alpha0: float = 1.0
+    size_ratio: float = 1.0
+    mass_ratio: float = 1.0
+    phi: float = 0.0
+    lam: float = 1.0
+    gstar: float = 0.0
+    d: int = field(default=2, metadata=dict(static=True))
+
+    def __post_init__(self):
+        if self.d != 2:
+            raise ValueError(
+                f"d = {self.d} is not supported: the pair correlations chi (Eq. 4.11), "
+                "chi0 (Eq. 4.12) and the chemical potential (Eq. 4.13) exist only for d = 2"
+            )
+
+    def replace(self, **changes) -> Params:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def M(self):
+        """M = m/(m + m0) = 1/(1 + μ), Eq. (2.2.3)."""
+        return 1.0 / (1.0 + self.mass_ratio)
+
+    @property
+    def M0(self):
+        """M0 = m0/(m + m0) = μ/(1 + μ), Eq. (2.2.3)."""
+        return self.mass_ratio / (1.0 + self.mass_ratio)
+
+    @property
+    def sigma_bar(self):
+        """σ̄/σ = (1 + ω)/2."""
+        return 0.5 * (1.0 + self.size_ratio)

@@ -1,0 +1,19 @@
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxgran as jg  # noqa: E402
+
+# A few parameter points spread over the domain (not mechanically equivalent).
+MIXTURES = [
+    jg.Params(alpha=0.8, alpha0=0.8, size_ratio=2.0, mass_ratio=4.0, phi=0.1),
+    jg.Params(alpha=0.6, alpha0=0.7, size_ratio=2.0, mass_ratio=3.0, phi=0.15, lam=1.5, gstar=-1.0),
+    jg.Params(alpha=0.9, alpha0=0.9, size_ratio=0.2, mass_ratio=0.8, phi=0.2, lam=0.5),
+    jg.Params(alpha=0.3, alpha0=0.5, size_ratio=5.0, mass_ratio=0.1, phi=0.3, lam=4.0, gstar=-3.0),
+]
+
+
+@pytest.fixture(params=range(len(MIXTURES)), ids=lambda i: f"mixture{i}")
+def mixture(request):
+    return MIXTURES[request.param]
