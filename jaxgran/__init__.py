@@ -7,7 +7,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 ``jax.config.update("jax_enable_x64", True)``.
 """
 
-from . import checks, gas, segregation, tracer, transport
+from . import checks, explore, gas, phase, segregation, tracer, transport
 from .checks import PHI_MAX
 from .gas import (
     chi,
@@ -23,7 +23,9 @@ from .gas import (
     stationary_temperature,
     zeta_star,
 )
+from .explore import sweep
 from .params import Params
+from .phase import PhaseDiagram, phase_diagram, plot_phase_diagram
 from .segregation import segregation as segregation_sign
 from .segregation import thermal_diffusion_factor
 from .theory import KEYS, coefficients

@@ -31,34 +31,21 @@ PHI_MAX = math.pi / (2.0 * math.sqrt(3.0))
 """Solid fraction of the hexagonal close packing of disks, the upper bound of φ in 2-D."""
 
 
-def _open_closed(lo, hi):
-    return lambda x: (x > lo) & (x <= hi)
-
-
-def _positive(x):
-    return (x > 0) & jnp.isfinite(x)
-
-
-def _non_negative(x):
-    return (x >= 0) & jnp.isfinite(x)
-
-
-_RESTITUTION = (_open_closed(0.0, 1.0), "in (0, 1]")
-_POSITIVE = (_positive, "finite and > 0")
-_NON_NEGATIVE = (_non_negative, "finite and >= 0")
+# Each domain is (predicate(x, xp), text); xp is numpy for concrete values (so that a check
+# made while tracing stays a compile-time check) and jax.numpy for traced ones.
+_RESTITUTION = (lambda x, xp: (x > 0) & (x <= 1), "in (0, 1]")
+_POSITIVE = (lambda x, xp: (x > 0) & xp.isfinite(x), "finite and > 0")
+_NON_NEGATIVE = (lambda x, xp: (x >= 0) & xp.isfinite(x), "finite and >= 0")
 
 DOMAINS = {
     "alpha": _RESTITUTION,
     "alpha0": _RESTITUTION,
     "size_ratio": _POSITIVE,
     "mass_ratio": _POSITIVE,
-    "phi": (
-        lambda x: (x >= 0) & (x < PHI_MAX),
-        f"in [0, {PHI_MAX:.4f}) (close packing pi/(2 sqrt 3))",
-    ),
+    "phi": (lambda x, xp: (x >= 0) & (x < PHI_MAX), f"in [0, {PHI_MAX:.4f}) (close packing pi/(2 sqrt 3))"),
     "lam": _NON_NEGATIVE,
-    "gstar": (lambda x: ~jnp.isnan(x), "a real number or +-inf, not NaN"),
-    "n_sigma2": (lambda x: (x >= 0) & (x < 4 * PHI_MAX / math.pi), "in [0, 2/sqrt(3))"),
+    "gstar": (lambda x, xp: ~xp.isnan(x), "a real number or +-inf, not NaN"),
+    "n_sigma2": (lambda x, xp: (x >= 0) & (x < 4 * PHI_MAX / math.pi), "in [0, 2/sqrt(3))"),
     "delta_star": _NON_NEGATIVE,
     "delta0_star": _NON_NEGATIVE,
     "gamma0": _POSITIVE,
@@ -75,16 +62,16 @@ def _is_traced(x) -> bool:
 
 
 def require(value, ok, message: str):
-    """Return ``value`` if ``ok(value)`` holds everywhere; otherwise raise ``ValueError``
+    """Return ``value`` if ``ok(value, xp)`` holds everywhere; otherwise raise ``ValueError``
     (concrete values) or fail at run time through :func:`equinox.error_if` (traced)."""
     if _is_traced(value):
-        return eqx.error_if(value, ~ok(value), message)
-    arr = jnp.asarray(value)
-    if not jnp.issubdtype(arr.dtype, jnp.number) or jnp.iscomplexobj(arr):
+        return eqx.error_if(value, ~ok(value, jnp), message)
+    arr = np.asarray(value)
+    if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
         raise ValueError(f"{message}, got {value!r}")
-    good = np.asarray(ok(arr))
+    good = np.asarray(ok(arr, np))
     if not good.all():
-        bad = np.ravel(np.asarray(arr)[~good] if arr.ndim else arr)[0].item()
+        bad = np.ravel(arr[~good] if arr.ndim else arr)[0].item()
         raise ValueError(f"{message}, got {bad!r}")
     return value
 

@@ -37,11 +37,12 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _add_params(parser):
+def _add_params(parser, ratios=True):
     parser.add_argument("--alpha", type=float, required=True, help="gas restitution α in (0, 1]")
     parser.add_argument("--alpha0", type=float, help="tracer restitution α0 (default: --alpha)")
-    parser.add_argument("--size-ratio", type=float, default=1.0, help="ω = σ0/σ (default 1)")
-    parser.add_argument("--mass-ratio", type=float, default=1.0, help="μ = m0/m (default 1)")
+    if ratios:
+        parser.add_argument("--size-ratio", type=float, default=1.0, help="ω = σ0/σ (default 1)")
+        parser.add_argument("--mass-ratio", type=float, default=1.0, help="μ = m0/m (default 1)")
     parser.add_argument("--phi", type=float, default=0.0, help="solid fraction φ (default 0)")
     parser.add_argument("--lam", type=float, default=1.0, help="λ = Δ0/Δ (default 1)")
     parser.add_argument(
@@ -52,11 +53,12 @@ def _add_params(parser):
 def _params(args):
     from .params import Params
 
+    ratios = {k: getattr(args, k) for k in ("size_ratio", "mass_ratio")}
+    ratios = {k: v for k, v in ratios.items() if isinstance(v, float)}
     return Params(
         alpha=args.alpha,
         alpha0=args.alpha if args.alpha0 is None else args.alpha0,
-        size_ratio=args.size_ratio,
-        mass_ratio=args.mass_ratio,
+        **ratios,
         phi=args.phi,
         lam=args.lam,
         gstar=args.gstar,
@@ -80,6 +82,66 @@ def _coefficients(args):
         print(f"  {key:<12}{symbol:<13}{value:>+22.15e}   {text}")
 
 
+def _range(text):
+    """``LO:HI:N`` → (LO, HI, N) with LO < HI and N ≥ 2."""
+    try:
+        lo, hi, n = text.split(":")
+        lo, hi, n = float(lo), float(hi), int(n)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO:HI:N, got {text!r}") from None
+    if not lo < hi:
+        raise argparse.ArgumentTypeError(f"range {text!r} is inverted or empty (need LO < HI)")
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"range {text!r} needs N >= 2 points")
+    return lo, hi, n
+
+
+def _figures(args):
+    from .figures import make_figures
+
+    make_figures(args.only, out=args.out)
+
+
+def _phase_diagram(args):
+    import csv
+    import os
+
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from .phase import phase_diagram, plot_phase_diagram
+
+    from .checks import check
+
+    for name in ("size_ratio", "mass_ratio"):
+        check(name, np.asarray(getattr(args, name)[:2]))
+    space = np.geomspace if args.log else np.linspace
+    w, m = space(*args.size_ratio), space(*args.mass_ratio)
+    p = _params(args)
+    diagram = phase_diagram(p, w, m, log=args.log)
+    folder = os.path.dirname(args.out)
+    if folder:
+        os.makedirs(folder, exist_ok=True)
+    fig = Figure(figsize=(5.5, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    plot_phase_diagram(diagram, ax, label=r"$\Lambda=0$")
+    ax.set_title(f"α={p.alpha:g}, α0={p.alpha0:g}, φ={p.phi:g}, λ={p.lam:g}, g*={p.gstar:g}")
+    ax.legend(loc="best", fontsize=7)
+    fig.savefig(f"{args.out}.png", dpi=120)
+    L = diagram.grid["Lambda"].values
+    with open(f"{args.out}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["size_ratio", "mass_ratio", "Lambda"])
+        for i, wi in enumerate(w):
+            for j, mj in enumerate(m):
+                writer.writerow([repr(float(wi)), repr(float(mj)), repr(float(L[i, j]))])
+    diagram.marginal.to_csv(f"{args.out}_marginal.csv", index=False, float_format="%.17g")
+    mg = diagram.marginal
+    print(f"{args.out}.png, {args.out}.csv ({L.size} points), {args.out}_marginal.csv "
+          f"({int(mg.converged.sum())} refined Λ = 0 points on {mg.branch.nunique()} branch(es), "
+          f"{int((~mg.converged).sum())} sign changes without a zero)")
+
+
 def build_parser():
     parser = _Parser(prog="jaxgran", description="Tracer diffusion in the Δ-model granular gas.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -87,6 +149,22 @@ def build_parser():
     _add_params(coef)
     coef.add_argument("--json", action="store_true", help="print one JSON object")
     coef.set_defaults(run=_coefficients)
+
+    from .figures import FIGURES
+
+    figs = sub.add_parser("figures", help="regenerate the paper's theory figures (PNG + CSV)")
+    figs.add_argument("--only", nargs="+", choices=list(FIGURES), metavar="LABEL",
+                      help=f"only these labels ({', '.join(FIGURES)})")
+    figs.add_argument("--out", default="figures", help="output folder (default: figures)")
+    figs.set_defaults(run=_figures)
+
+    pd = sub.add_parser("phase-diagram", help="sign of Λ over an (ω, μ) grid and its Λ = 0 curves")
+    _add_params(pd, ratios=False)
+    pd.add_argument("--size-ratio", type=_range, required=True, metavar="LO:HI:N", help="ω grid")
+    pd.add_argument("--mass-ratio", type=_range, required=True, metavar="LO:HI:N", help="μ grid")
+    pd.add_argument("--log", action="store_true", help="log-spaced grid and log axes")
+    pd.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv")
+    pd.set_defaults(run=_phase_diagram)
     return parser
 
 

@@ -134,7 +134,7 @@ def stationary_temperature(alpha, delta, mass=1.0):
     """
     alpha = require(
         alpha,
-        lambda a: a < 1.0,
+        lambda a, xp: a < 1.0,
         "alpha must be < 1 for a stationary temperature (at alpha = 1 Delta* = 0 and T diverges)",
     )
     return mass * delta**2 / (2.0 * delta_star(alpha) ** 2)

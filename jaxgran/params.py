@@ -19,7 +19,7 @@ class Params:
     field         symbol  meaning                                             domain
     ============  ======  ==================================================  ===============
     alpha         α       gas–gas coefficient of restitution                  (0, 1]
-    alpha0        α0      tracer–gas coefficient of restitution               (0, 1]
+    alpha0        α0      tracer–gas coefficient of restitution; None → α     (0, 1]
     size_ratio    ω       σ0/σ                                                (0, ∞)
     mass_ratio    μ       m0/m                                                (0, ∞)
     phi           φ       solid fraction, Eq. (1.14): φ = π n σ²/4 in 2-D     [0, π/(2√3))
@@ -41,7 +41,7 @@ class Params:
     """
 
     alpha: float = 1.0
-    alpha0: float = 1.0
+    alpha0: float | None = None
     size_ratio: float = 1.0
     mass_ratio: float = 1.0
     phi: float = 0.0
@@ -50,6 +50,8 @@ class Params:
     d: int = field(default=2, metadata=dict(static=True))
 
     def __post_init__(self):
+        if self.alpha0 is None:  # the paper's common case alpha0 = alpha
+            object.__setattr__(self, "alpha0", self.alpha)
         if self.d != 2:
             raise ValueError(
                 f"d = {self.d} is not supported: the pair correlations chi (Eq. 4.11), "

@@ -5,10 +5,10 @@ import math
 
 import jax
 import jax.numpy as jnp
-from jax import lax
 
 from . import gas
 from ._autodiff import derivative, log_derivative
+from ._roots import bracketed_root
 from .checks import checked
 from .params import Params
 
@@ -67,28 +67,6 @@ def zeta0_star(p: Params, gamma0, delta0_star=None):
     return pref * (cooling - heating)
 
 
-def _bracketed_newton(f, x0, lo, hi):
-    """Root of a decreasing-through-zero scalar ``f`` on (lo, hi) with f(lo) > 0 > f(hi):
-    Newton steps, replaced by bisection whenever they leave the current bracket."""
-    eps = jnp.finfo(x0.dtype).eps
-
-    def body(state):
-        x, lo, hi, _, it = state
-        fx, dfx = jax.jvp(f, (x,), (jnp.ones_like(x),))
-        lo, hi = jnp.where(fx > 0, x, lo), jnp.where(fx > 0, hi, x)
-        newton = x - fx / dfx
-        inside = (newton > lo) & (newton < hi) & jnp.isfinite(newton)
-        new = jnp.where(fx == 0, x, jnp.where(inside, newton, 0.5 * (lo + hi)))
-        return new, lo, hi, jnp.abs(new - x), it + 1
-
-    def cond(state):
-        x, _, _, step, it = state
-        return jnp.any(step > 8 * eps * x) & (it < 100)
-
-    init = (x0, lo, hi, jnp.full_like(x0, jnp.inf), 0)
-    return lax.while_loop(cond, body, init)[0]
-
-
 @checked
 def theta(p: Params):
     """θ = m0T/(mT0) = μ/γ0 in the HSS: the unique root of ζ0* = 0 (Eq. 2.6.2).
@@ -113,12 +91,7 @@ def theta(p: Params):
     def G(th):
         return zeta0_star(p, mu / th, d0) * jnp.sqrt(th / (1.0 + th))
 
-    hi = 2.0 / (p.M * (1.0 + p.alpha0))
-
-    def solve(f, x0):
-        return _bracketed_newton(f, x0, jnp.zeros_like(x0), jnp.broadcast_to(hi, x0.shape))
-
-    return lax.custom_root(G, mu, solve, lambda g, y: y / g(jnp.ones_like(y)))
+    return bracketed_root(G, mu, 0.0, 2.0 / (p.M * (1.0 + p.alpha0)))
 
 
 @checked

@@ -172,7 +172,7 @@ def dimensional(p: Params, *, mass, sigma, x0, temperature=None, delta=None):
     """
     if (temperature is None) == (delta is None):
         raise ValueError("give exactly one of temperature= or delta=")
-    phi = require(p.phi, lambda x: x > 0, "phi must be > 0 for dimensional coefficients")
+    phi = require(p.phi, lambda x, xp: x > 0, "phi must be > 0 for dimensional coefficients")
     T = gas.stationary_temperature(p.alpha, delta, mass) if temperature is None else temperature
     T = check("temperature", T)
     n = 4.0 * phi / (math.pi * sigma**2)

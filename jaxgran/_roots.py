@@ -1,0 +1,43 @@
+"""A bracketed, differentiable scalar root finder (used for γ0 and the marginal curves)."""
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+
+def _bracketed_newton(f, x0, lo, hi):
+    """Newton steps from ``x0``, replaced by bisection whenever they leave the bracket.
+
+    Needs f(lo) > 0 > f(hi) (elementwise); the bracket is updated with every evaluation,
+    so it always contains a sign change, and the iteration stops when the step is below
+    8 ulp (or after 100 steps).
+    """
+    eps = jnp.finfo(x0.dtype).eps
+
+    def body(state):
+        x, lo, hi, _, it = state
+        fx, dfx = jax.jvp(f, (x,), (jnp.ones_like(x),))
+        lo, hi = jnp.where(fx > 0, x, lo), jnp.where(fx > 0, hi, x)
+        newton = x - fx / dfx
+        inside = (newton > lo) & (newton < hi) & jnp.isfinite(newton)
+        new = jnp.where(fx == 0, x, jnp.where(inside, newton, 0.5 * (lo + hi)))
+        return new, lo, hi, jnp.abs(new - x), it + 1
+
+    def cond(state):
+        x, _, _, step, it = state
+        return jnp.any(step > 8 * eps * jnp.maximum(jnp.abs(x), eps)) & (it < 100)
+
+    init = (x0, lo, hi, jnp.full_like(x0, jnp.inf), 0)
+    return lax.while_loop(cond, body, init)[0]
+
+
+def bracketed_root(f, x0, lo, hi):
+    """Root of ``f`` in (lo, hi), given f(lo) > 0 > f(hi), started at ``x0``.
+
+    Differentiable with respect to anything ``f`` closes over, by the implicit function
+    theorem (:func:`jax.lax.custom_root`), not by unrolling the iterations.
+    """
+    lo, hi = (jnp.broadcast_to(jnp.asarray(b, x0.dtype), x0.shape) for b in (lo, hi))
+    return lax.custom_root(
+        f, x0, lambda g, x: _bracketed_newton(g, x, lo, hi), lambda g, y: y / g(jnp.ones_like(y))
+    )

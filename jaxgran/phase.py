@@ -1,0 +1,157 @@
+"""BNE/RBNE phase diagrams in the (ω, μ) plane and their marginal curves Λ = 0 (Sec. 7)."""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import contourpy
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from ._roots import bracketed_root
+from .params import Params
+from .segregation import thermal_diffusion_factor
+from .explore import sweep
+from .transport import relaxation_gaps
+
+__all__ = ["PhaseDiagram", "phase_diagram", "plot_phase_diagram"]
+
+
+class PhaseDiagram(NamedTuple):
+    """``grid``: Λ and the two relaxation gaps over (size_ratio, mass_ratio);
+    ``marginal``: the refined Λ = 0 points (columns ``branch, size_ratio, mass_ratio,
+    Lambda, converged, along``), ``converged`` False where the refinement did not reach
+    |Λ| < tol (a sign change through a pole of Λ, not a zero); ``log``: log coordinates."""
+
+    grid: xr.Dataset
+    marginal: pd.DataFrame
+    log: bool
+
+
+def _lambda_and_gaps(p):
+    gap_momentum, gap_temperature = relaxation_gaps(p)
+    return dict(
+        Lambda=thermal_diffusion_factor(p), gap_momentum=gap_momentum, gap_temperature=gap_temperature
+    )
+
+
+@functools.partial(jax.jit, static_argnames="log")
+def _refine(base, a, b, t0, log):
+    """Zero of Λ on the segments a + t(b − a), t ∈ (0, 1), in (log) (ω, μ) coordinates.
+
+    ``a``, ``b``: (n, 2) end points with Λ(a) Λ(b) ≤ 0; ``t0``: start (contour estimate).
+    """
+
+    def one(a, b, t0):
+        def lam(t):
+            x = a + t * (b - a)
+            x = jnp.exp(x) if log else x
+            return thermal_diffusion_factor(base.replace(size_ratio=x[0], mass_ratio=x[1]))
+
+        s = jnp.sign(lam(jnp.zeros_like(t0)))
+        t = bracketed_root(lambda t: s * lam(t), t0, 0.0, 1.0)
+        x = a + t * (b - a)
+        return (jnp.exp(x) if log else x), lam(t)
+
+    return jax.vmap(one)(a, b, t0)
+
+
+def phase_diagram(base: Params, size_ratio, mass_ratio, *, log: bool = True, tol: float | None = None):
+    """Sign of Λ (Eq. 6.3) over the (ω, μ) grid at the other parameters of ``base``, and
+    every branch of the marginal curve Λ = 0.
+
+    The branches come from marching squares on the grid (contourpy, in log coordinates
+    when ``log``), so curves along which Λ changes sign several times at fixed ω are all
+    found; each crossing is then refined on its grid edge by a bracketed, differentiable
+    root find of Λ. Crossings where the refinement does not reach |Λ| < ``tol``
+    (default 1e-8 in float64, 1e-4 in float32) are kept with ``converged=False``: they
+    are sign changes through a pole of Λ (a zero of a relaxation gap), not zeros.
+    """
+    size_ratio = np.asarray(size_ratio, dtype=float)
+    mass_ratio = np.asarray(mass_ratio, dtype=float)
+    for name, v in (("size_ratio", size_ratio), ("mass_ratio", mass_ratio)):
+        if v.ndim != 1 or v.size < 2 or np.any(np.diff(v) <= 0):
+            raise ValueError(f"{name} must be an increasing 1-D grid of at least 2 points")
+    grid = sweep(_lambda_and_gaps, base, size_ratio=size_ratio, mass_ratio=mass_ratio)
+    L = grid["Lambda"].values
+    x = np.log(size_ratio) if log else size_ratio
+    y = np.log(mass_ratio) if log else mass_ratio
+    lines = contourpy.contour_generator(x=x, y=y, z=L.T).lines(0.0)
+
+    rows, ends = [], []
+    for branch, line in enumerate(lines):
+        if len(line) > 1 and np.array_equal(line[0], line[-1]):
+            line = line[:-1]  # a closed loop repeats its first vertex
+        for vx, vy in line:
+            if np.isclose(x, vx, rtol=0, atol=1e-12 * np.ptp(x)).any():  # on a vertical edge
+                i = int(np.argmin(abs(x - vx)))
+                j = int(np.clip(np.searchsorted(y, vy) - 1, 0, y.size - 2))
+                a, b, along = (x[i], y[j]), (x[i], y[j + 1]), "mass_ratio"
+                t0 = (vy - y[j]) / (y[j + 1] - y[j])
+            else:  # on a horizontal edge
+                j = int(np.argmin(abs(y - vy)))
+                i = int(np.clip(np.searchsorted(x, vx) - 1, 0, x.size - 2))
+                a, b, along = (x[i], y[j]), (x[i + 1], y[j]), "size_ratio"
+                t0 = (vx - x[i]) / (x[i + 1] - x[i])
+            rows.append((branch, along))
+            ends.append((*a, *b, np.clip(t0, 0.0, 1.0)))
+    columns = ["branch", "size_ratio", "mass_ratio", "Lambda", "converged", "along"]
+    if not rows:
+        return PhaseDiagram(grid, pd.DataFrame(columns=columns), log)
+    n = len(ends)
+    ends = np.asarray(ends)[np.arange(max(64, 1 << (n - 1).bit_length())) % n]  # pad: few compiles
+    xs, lam = _refine(base, *(jnp.asarray(e) for e in (ends[:, 0:2], ends[:, 2:4], ends[:, 4])), log)
+    xs, lam = np.asarray(xs)[:n], np.asarray(lam)[:n]
+    if tol is None:
+        tol = 1e-8 if lam.dtype == np.float64 else 1e-4
+    marginal = pd.DataFrame(
+        dict(
+            branch=[r[0] for r in rows],
+            size_ratio=xs[:, 0],
+            mass_ratio=xs[:, 1],
+            Lambda=lam,
+            converged=np.abs(lam) < tol,
+            along=[r[1] for r in rows],
+        )
+    )
+    return PhaseDiagram(grid, marginal, log)
+
+
+BNE_COLOR, RBNE_COLOR = "#f4d6a0", "#b9d3ee"
+
+
+def plot_phase_diagram(diagram: PhaseDiagram, ax, *, color="k", linestyle="-", label=None,
+                       shade=True, poles=True):
+    """Draw ``diagram`` on the matplotlib axes ``ax``: shaded BNE (Λ > 0) and RBNE (Λ < 0)
+    regions, the converged marginal branches as lines, failed refinements as crosses, and
+    hatched the region where a relaxation gap (:func:`jaxgran.relaxation_gaps`) is negative:
+    there the tracer relaxes more slowly than the gas and the first-order theory breaks down."""
+    g = diagram.grid
+    w, m = g["size_ratio"].values, g["mass_ratio"].values
+    if shade:
+        ax.contourf(w, m, np.sign(g["Lambda"].values.T), levels=[-2, 0, 2],
+                    colors=[RBNE_COLOR, BNE_COLOR])
+    if poles:  # where a relaxation gap is negative the first-order theory breaks down
+        gap = np.minimum(g["gap_momentum"].values, g["gap_temperature"].values).T
+        if gap.min() < 0:
+            ax.contourf(w, m, gap, levels=[gap.min() - 1, 0], colors="none", hatches=["////"])
+            ax.contour(w, m, gap, levels=[0.0], colors="0.35", linewidths=0.8)
+    mg = diagram.marginal
+    for k, (_, branch) in enumerate(mg[mg.converged].groupby("branch")):
+        ax.plot(branch.size_ratio, branch.mass_ratio, color=color, linestyle=linestyle,
+                label=label if k == 0 else None)
+    failed = mg[~mg.converged]
+    if len(failed):
+        ax.plot(failed.size_ratio, failed.mass_ratio, "x", color="tab:red", ms=3, mew=0.6,
+                label="sign change, no zero (pole of Λ)" if shade else None)
+    if diagram.log:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel(r"$\omega=\sigma_0/\sigma$")
+    ax.set_ylabel(r"$\mu=m_0/m$")
+    ax.set_xlim(w[0], w[-1])
+    ax.set_ylim(m[0], m[-1])
