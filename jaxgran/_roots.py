@@ -9,25 +9,32 @@ def _bracketed_newton(f, x0, lo, hi):
     """Newton steps from ``x0``, replaced by bisection whenever they leave the bracket.
 
     Needs f(lo) > 0 > f(hi) (elementwise); the bracket is updated with every evaluation,
-    so it always contains a sign change, and the iteration stops when the step is below
-    8 ulp (or after 100 steps).
+    so it always contains a sign change. The iteration stops when the step or the bracket is
+    below 64 ulp of the root, when Newton starts cycling between two values (the rounding
+    noise of f is reached), or after 100 steps.
     """
     eps = jnp.finfo(x0.dtype).eps
 
+    def active(x, step):
+        return step > 64 * eps * jnp.maximum(jnp.abs(x), eps)
+
     def body(state):
-        x, lo, hi, _, it = state
+        x, previous, lo, hi, step, it = state
         fx, dfx = jax.jvp(f, (x,), (jnp.ones_like(x),))
         lo, hi = jnp.where(fx > 0, x, lo), jnp.where(fx > 0, hi, x)
         newton = x - fx / dfx
-        inside = (newton > lo) & (newton < hi) & jnp.isfinite(newton)
+        inside = (newton >= lo) & (newton <= hi) & jnp.isfinite(newton)
         new = jnp.where(fx == 0, x, jnp.where(inside, newton, 0.5 * (lo + hi)))
-        return new, lo, hi, jnp.abs(new - x), it + 1
+        new_step = jnp.where(new == previous, 0.0, jnp.minimum(jnp.abs(new - x), hi - lo))
+        go = active(x, step)  # converged elements stay put (batched calls = vmapped calls)
+        return (jnp.where(go, new, x), jnp.where(go, x, previous), lo, hi,
+                jnp.where(go, new_step, step), it + 1)
 
     def cond(state):
-        x, _, _, step, it = state
-        return jnp.any(step > 8 * eps * jnp.maximum(jnp.abs(x), eps)) & (it < 100)
+        x, _, _, _, step, it = state
+        return jnp.any(active(x, step)) & (it < 100)
 
-    init = (x0, lo, hi, jnp.full_like(x0, jnp.inf), 0)
+    init = (x0, jnp.full_like(x0, jnp.nan), lo, hi, jnp.full_like(x0, jnp.inf), 0)
     return lax.while_loop(cond, body, init)[0]
 
 

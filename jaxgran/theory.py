@@ -42,7 +42,7 @@ def coefficients(p: Params) -> dict:
     ds = gas.delta_star(p.alpha)
     g = tracer.gamma0(p)
     dg = tracer.dgamma0(p, g)
-    dilute = transport.dilute_limit(p)
+    dilute = transport.dilute_limit(p, g)  # gamma0 does not depend on phi
     return dict(
         delta_star=ds,
         delta0_star=tracer.delta0_star(p),

@@ -122,7 +122,8 @@ def dgamma0(p: Params, gamma0=None):
 
         d ln T/dτ = −ζ*(Δ*),   dγ0/dτ = γ0 [ζ*(Δ*) − ζ0*(γ0, λΔ*)],   Δ* ∝ T^{-1/2},
 
-    about the HSS with one ``jax.jacfwd``; along the eigenvector of the temperature mode,
+    about the HSS (its Jacobian J from forward-mode autodiff, one ``jax.jvp`` per column,
+    which keeps batched inputs elementwise); along the eigenvector of the temperature mode,
     Δ̃*∂γ0/∂Δ̃* = −2 dγ0/d ln T = −2 J₁₀/(J₀₀ − J₁₁). This equals Eq. (a16),
     γ0 [Δ*∂ζ*/∂Δ* − Δ0*∂ζ0*/∂Δ0*] / [½Δ*∂ζ*/∂Δ* + γ0 ∂ζ0*/∂γ0]; its denominator is the
     gap between the two relaxation rates, so it diverges where they cross (a tracer whose
@@ -131,14 +132,16 @@ def dgamma0(p: Params, gamma0=None):
     g = _gamma0(p) if gamma0 is None else gamma0
     ds = gas.delta_star(p.alpha)
 
-    def relaxation(y):
-        log_t, g0 = y[0], y[1]
+    def relaxation(log_t, g0):
         d = ds * jnp.exp(-0.5 * log_t)
         z = gas.zeta_star(p.alpha, d, p.phi)
-        return jnp.stack([-z, g0 * (z - zeta0_star(p, g0, p.lam * d))])
+        return -z, g0 * (z - zeta0_star(p, g0, p.lam * d))
 
-    J = jax.jacfwd(relaxation)(jnp.stack([jnp.zeros_like(g), g]))
-    return -2.0 * J[1, 0] / (J[0, 0] - J[1, 1])
+    # the two columns of the Jacobian at the HSS (log T = 0, γ0): one jvp each, elementwise
+    zero, one = jnp.zeros_like(g), jnp.ones_like(g)
+    (j00, j10) = jax.jvp(relaxation, (zero, g), (one, zero))[1]
+    j11 = jax.jvp(relaxation, (zero, g), (zero, one))[1][1]
+    return -2.0 * j10 / (j00 - j11)
 
 
 _gamma0 = gamma0

@@ -1,0 +1,24 @@
+"""The notebooks run top to bottom (their grids are small), so they never rot."""
+
+import json
+import pathlib
+
+import matplotlib
+import pytest
+
+NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_runs(path, monkeypatch, tmp_path):
+    matplotlib.use("Agg")
+    monkeypatch.chdir(tmp_path)
+    cells = json.loads(path.read_text())["cells"]
+    namespace = {"__name__": "__main__"}
+    for k, cell in enumerate(cells):
+        if cell["cell_type"] == "code":
+            exec(compile("".join(cell["source"]), f"{path.name}[cell {k}]", "exec"), namespace)
+
+
+def test_there_are_two_notebooks():
+    assert [p.name for p in NOTEBOOKS] == ["01_theory_tour.ipynb", "02_phase_diagrams.ipynb"]
