@@ -9,6 +9,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 
 from . import checks, explore, gas, phase, segregation, tracer, transport
 from .checks import PHI_MAX
+from .explore import sweep
 from .gas import (
     chi,
     delta_dpressure,
@@ -23,7 +24,6 @@ from .gas import (
     stationary_temperature,
     zeta_star,
 )
-from .explore import sweep
 from .params import Params
 from .phase import PhaseDiagram, phase_diagram, plot_phase_diagram
 from .segregation import segregation as segregation_sign
@@ -57,18 +57,12 @@ from .transport import (
 __version__ = "0.1.0"
 
 __all__ = [
-    "KEYS",
-    "PHI_MAX",
-    "D",
-    "D0",
-    "DT",
-    "Params",
-    "X0",
-    "Y0",
     "checks",
     "chi",
     "chi0",
     "coefficients",
+    "D",
+    "D0",
     "delta0_dzeta0",
     "delta0_star",
     "delta_dpressure",
@@ -78,14 +72,23 @@ __all__ = [
     "dilute_limit",
     "dimensional",
     "dmu0_dphi",
-    "dp_dT",
     "dp_dn",
+    "dp_dT",
     "dpressure_dphi",
+    "DT",
     "dzeta0_dgamma0",
+    "explore",
     "gamma0",
     "gas",
+    "KEYS",
     "mu0_excess",
     "nu_D",
+    "Params",
+    "phase",
+    "phase_diagram",
+    "PhaseDiagram",
+    "PHI_MAX",
+    "plot_phase_diagram",
     "pressure",
     "reduced_density",
     "relaxation_gaps",
@@ -94,10 +97,13 @@ __all__ = [
     "self_diffusion",
     "solid_fraction",
     "stationary_temperature",
-    "theta",
+    "sweep",
     "thermal_diffusion_factor",
+    "theta",
     "tracer",
     "transport",
+    "X0",
+    "Y0",
     "zeta0_star",
     "zeta_star",
 ]

@@ -27,8 +27,14 @@ def _bracketed_newton(f, x0, lo, hi):
         new = jnp.where(fx == 0, x, jnp.where(inside, newton, 0.5 * (lo + hi)))
         new_step = jnp.where(new == previous, 0.0, jnp.minimum(jnp.abs(new - x), hi - lo))
         go = active(x, step)  # converged elements stay put (batched calls = vmapped calls)
-        return (jnp.where(go, new, x), jnp.where(go, x, previous), lo, hi,
-                jnp.where(go, new_step, step), it + 1)
+        return (
+            jnp.where(go, new, x),
+            jnp.where(go, x, previous),
+            lo,
+            hi,
+            jnp.where(go, new_step, step),
+            it + 1,
+        )
 
     def cond(state):
         x, _, _, _, step, it = state

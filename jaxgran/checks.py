@@ -42,7 +42,10 @@ DOMAINS = {
     "alpha0": _RESTITUTION,
     "size_ratio": _POSITIVE,
     "mass_ratio": _POSITIVE,
-    "phi": (lambda x, xp: (x >= 0) & (x < PHI_MAX), f"in [0, {PHI_MAX:.4f}) (close packing pi/(2 sqrt 3))"),
+    "phi": (
+        lambda x, xp: (x >= 0) & (x < PHI_MAX),
+        f"in [0, {PHI_MAX:.4f}) (close packing pi/(2 sqrt 3))",
+    ),
     "lam": _NON_NEGATIVE,
     "gstar": (lambda x, xp: ~xp.isnan(x), "a real number or +-inf, not NaN"),
     "n_sigma2": (lambda x, xp: (x >= 0) & (x < 4 * PHI_MAX / math.pi), "in [0, 2/sqrt(3))"),

@@ -109,9 +109,8 @@ def _phase_diagram(args):
     import numpy as np
     from matplotlib.figure import Figure
 
-    from .phase import phase_diagram, plot_phase_diagram
-
     from .checks import check
+    from .phase import phase_diagram, plot_phase_diagram
 
     for name in ("size_ratio", "mass_ratio"):
         check(name, np.asarray(getattr(args, name)[:2]))
@@ -137,9 +136,11 @@ def _phase_diagram(args):
                 writer.writerow([repr(float(wi)), repr(float(mj)), repr(float(L[i, j]))])
     diagram.marginal.to_csv(f"{args.out}_marginal.csv", index=False, float_format="%.17g")
     mg = diagram.marginal
-    print(f"{args.out}.png, {args.out}.csv ({L.size} points), {args.out}_marginal.csv "
-          f"({int(mg.converged.sum())} refined Λ = 0 points on {mg.branch.nunique()} branch(es), "
-          f"{int((~mg.converged).sum())} sign changes without a zero)")
+    print(
+        f"{args.out}.png, {args.out}.csv ({L.size} points), {args.out}_marginal.csv "
+        f"({int(mg.converged.sum())} refined Λ = 0 points on {mg.branch.nunique()} branch(es), "
+        f"{int((~mg.converged).sum())} sign changes without a zero)"
+    )
 
 
 def build_parser():
@@ -153,8 +154,13 @@ def build_parser():
     from .figures import FIGURES
 
     figs = sub.add_parser("figures", help="regenerate the paper's theory figures (PNG + CSV)")
-    figs.add_argument("--only", nargs="+", choices=list(FIGURES), metavar="LABEL",
-                      help=f"only these labels ({', '.join(FIGURES)})")
+    figs.add_argument(
+        "--only",
+        nargs="+",
+        choices=list(FIGURES),
+        metavar="LABEL",
+        help=f"only these labels ({', '.join(FIGURES)})",
+    )
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)
 
@@ -163,7 +169,9 @@ def build_parser():
     pd.add_argument("--size-ratio", type=_range, required=True, metavar="LO:HI:N", help="ω grid")
     pd.add_argument("--mass-ratio", type=_range, required=True, metavar="LO:HI:N", help="μ grid")
     pd.add_argument("--log", action="store_true", help="log-spaced grid and log axes")
-    pd.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv")
+    pd.add_argument(
+        "--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv"
+    )
     pd.set_defaults(run=_phase_diagram)
     return parser
 

@@ -30,13 +30,16 @@ def _mapped(fn, sharding):
     return _compiled[key]
 
 
-def sweep(fn, base: Params = Params(), *, chunk_size: int = 2**16, progress: bool = False, **axes):
+def sweep(
+    fn, base: Params | None = None, *, chunk_size: int = 2**16, progress: bool = False, **axes
+):
     """Evaluate ``fn(p)`` over the Cartesian grid of ``axes`` around ``base``.
 
     ``fn`` maps a :class:`Params` to a scalar or to a dict of scalars (e.g.
     :func:`jaxgran.coefficients`); ``axes`` maps field names of ``Params`` to 1-D
     coordinate arrays, e.g. ``sweep(jg.D0, base, alpha=np.linspace(0.1, 1, 50),
-    mass_ratio=np.geomspace(0.1, 10, 40))``. The other fields come from ``base``.
+    mass_ratio=np.geomspace(0.1, 10, 40))``. The other fields come from ``base``
+    (default ``Params()``; its fields must be scalars).
 
     The grid is flattened and processed in chunks of ``chunk_size`` points (memory stays
     bounded for 10⁷-point grids; every chunk is padded to the same size, so ``fn`` is
@@ -47,10 +50,13 @@ def sweep(fn, base: Params = Params(), *, chunk_size: int = 2**16, progress: boo
     scalar ``fn``), dimensions in the order of ``axes``, the coordinates, and the fixed
     parameters in ``attrs``.
     """
+    base = Params() if base is None else base
     unknown = set(axes) - set(FIELDS)
     if unknown:
         raise ValueError(f"unknown sweep axes {sorted(unknown)}; choose from {FIELDS}")
-    coords = {name: check(name, np.atleast_1d(np.asarray(v, dtype=float))) for name, v in axes.items()}
+    coords = {
+        name: check(name, np.atleast_1d(np.asarray(v, dtype=float))) for name, v in axes.items()
+    }
     for name, v in coords.items():
         if v.ndim != 1 or v.size == 0:
             raise ValueError(f"sweep axis {name} must be a non-empty 1-D array")

@@ -47,16 +47,29 @@ def _alpha_curves(base: Params):
     """All coefficients along alpha = alpha0 = ALPHAS at the other parameters of ``base``."""
     a = jnp.asarray(ALPHAS)
     full = lambda v: jnp.full_like(a, v)
-    p = Params(alpha=a, alpha0=a, size_ratio=full(base.size_ratio), mass_ratio=full(base.mass_ratio),
-               phi=full(base.phi), lam=full(base.lam), gstar=full(base.gstar))
+    p = Params(
+        alpha=a,
+        alpha0=a,
+        size_ratio=full(base.size_ratio),
+        mass_ratio=full(base.mass_ratio),
+        phi=full(base.phi),
+        lam=full(base.lam),
+        gstar=full(base.gstar),
+    )
     return p, {k: np.asarray(v) for k, v in _coefficients(p).items()}
 
 
 def _curve_rows(label, panel, series, p, quantity, raw, value):
     return [
-        dict(label=label, panel=panel, series=series,
-             **{f: float(np.asarray(getattr(p, f))[i]) for f in PARAM_COLUMNS},
-             quantity=quantity, raw=raw[i], value=value[i])
+        dict(
+            label=label,
+            panel=panel,
+            series=series,
+            **{f: float(np.asarray(getattr(p, f))[i]) for f in PARAM_COLUMNS},
+            quantity=quantity,
+            raw=raw[i],
+            value=value[i],
+        )
         for i in range(raw.size)
     ]
 
@@ -70,9 +83,11 @@ def fig1(out="figures"):
     (ω, μ) = (2, 4) (a), (2, 2) (b), (0.2, 0.8) (c)."""
     fig, axes = _panels(3)
     rows = []
-    styles = [("Dtilde", True, r"$\widetilde D^*(\alpha)/\widetilde D^*(1)$", "-"),
-              ("Dptilde", True, r"$\widetilde D_p^*(\alpha)/\widetilde D_p^*(1)$", "--"),
-              ("DTtilde", False, r"$\widetilde D_T^*(\alpha)$", ":")]
+    styles = [
+        ("Dtilde", True, r"$\widetilde D^*(\alpha)/\widetilde D^*(1)$", "-"),
+        ("Dptilde", True, r"$\widetilde D_p^*(\alpha)/\widetilde D_p^*(1)$", "--"),
+        ("DTtilde", False, r"$\widetilde D_T^*(\alpha)$", ":"),
+    ]
     for ax, panel, (w, m) in zip(axes, PANELS, MIXTURES_FIG1):
         p, c = _alpha_curves(Params(size_ratio=w, mass_ratio=m, phi=0.0))
         for key, normalize, text, ls in styles:
@@ -118,11 +133,21 @@ MASS_RATIOS = np.geomspace(0.01, 100.0, 81)
 
 
 def _marginal_rows(label, panel, series, base, diagram):
-    fixed = {f: float(getattr(base, f)) for f in PARAM_COLUMNS if f not in ("size_ratio", "mass_ratio")}
+    fixed = {
+        f: float(getattr(base, f)) for f in PARAM_COLUMNS if f not in ("size_ratio", "mass_ratio")
+    }
     return [
-        dict(label=label, panel=panel, series=series, branch=int(r.branch), **fixed,
-             size_ratio=r.size_ratio, mass_ratio=r.mass_ratio, Lambda=r.Lambda,
-             converged=bool(r.converged))
+        dict(
+            label=label,
+            panel=panel,
+            series=series,
+            branch=int(r.branch),
+            **fixed,
+            size_ratio=r.size_ratio,
+            mass_ratio=r.mass_ratio,
+            Lambda=r.Lambda,
+            converged=bool(r.converged),
+        )
         for r in diagram.marginal.itertuples()
     ]
 
@@ -145,26 +170,44 @@ def fig_seg1(out="figures"):
     """Fig. seg1: marginal curve Λ = 0, dilute (φ = 0), α = α0 = 0.9, g* = 0, Δ0 = Δ/2."""
     base = Params(alpha=0.9, alpha0=0.9, phi=0.0, lam=0.5, gstar=0.0)
     fig, rows = _segregation_figure(
-        "fig_seg1", [(r"$\phi=0$, $\alpha=\alpha_0=0.9$, $g^*=0$, $\lambda=1/2$",
-                      [(r"$\Lambda=0$", base, "-", True)])])
+        "fig_seg1",
+        [
+            (
+                r"$\phi=0$, $\alpha=\alpha_0=0.9$, $g^*=0$, $\lambda=1/2$",
+                [(r"$\Lambda=0$", base, "-", True)],
+            )
+        ],
+    )
     return _save(fig, rows, "fig_seg1", out)
 
 
 def fig_seg1b(out="figures"):
     """Fig. seg1b: Λ = 0 at φ = 0.1, α0 = 0.9, g* = 0, Δ0 = Δ/2, α = 0.9 (a), 0.6 (b)."""
-    panels = [(f"$\\alpha={a:g}$, $\\alpha_0=0.9$, $\\phi=0.1$",
-               [(r"$\Lambda=0$", Params(alpha=a, alpha0=0.9, phi=0.1, lam=0.5), "-", True)])
-              for a in (0.9, 0.6)]
+    panels = [
+        (
+            f"$\\alpha={a:g}$, $\\alpha_0=0.9$, $\\phi=0.1$",
+            [(r"$\Lambda=0$", Params(alpha=a, alpha0=0.9, phi=0.1, lam=0.5), "-", True)],
+        )
+        for a in (0.9, 0.6)
+    ]
     fig, rows = _segregation_figure("fig_seg1b", panels)
     return _save(fig, rows, "fig_seg1b", out)
 
 
 def _alpha_pair_panels(gstar, gtext):
     return [
-        (f"$\\phi={phi:g}$, {gtext}",
-         [(f"$\\alpha=\\alpha_0={a:g}$", Params(alpha=a, alpha0=a, phi=phi, lam=1.0, gstar=gstar),
-           ls, a == 0.8)
-          for a, ls in ((0.8, "-"), (1.0, "--"))])
+        (
+            f"$\\phi={phi:g}$, {gtext}",
+            [
+                (
+                    f"$\\alpha=\\alpha_0={a:g}$",
+                    Params(alpha=a, alpha0=a, phi=phi, lam=1.0, gstar=gstar),
+                    ls,
+                    a == 0.8,
+                )
+                for a, ls in ((0.8, "-"), (1.0, "--"))
+            ],
+        )
         for phi in (0.0, 0.1, 0.2)
     ]
 
@@ -183,8 +226,13 @@ def fig_seg3(out="figures"):
 
 
 FIGURES = {
-    "fig1": fig1, "fig2": fig2, "fig3": fig3, "fig_seg1": fig_seg1, "fig_seg1b": fig_seg1b,
-    "fig_seg2": fig_seg2, "fig_seg3": fig_seg3,
+    "fig1": fig1,
+    "fig2": fig2,
+    "fig3": fig3,
+    "fig_seg1": fig_seg1,
+    "fig_seg1b": fig_seg1b,
+    "fig_seg2": fig_seg2,
+    "fig_seg3": fig_seg3,
 }
 
 
@@ -199,8 +247,10 @@ def make_figures(labels=None, out="figures", progress=True):
         t = time.perf_counter()
         FIGURES[label](out)
         if progress:
-            sys.stderr.write(f"[{k + 1}/{len(labels)}] {label}: {time.perf_counter() - t:.1f} s "
-                             f"-> {os.path.join(out, label)}.png/.csv\n")
+            sys.stderr.write(
+                f"[{k + 1}/{len(labels)}] {label}: {time.perf_counter() - t:.1f} s "
+                f"-> {os.path.join(out, label)}.png/.csv\n"
+            )
     if progress:
         sys.stderr.write(f"done in {time.perf_counter() - t0:.1f} s\n")
     return labels

@@ -13,9 +13,9 @@ import pandas as pd
 import xarray as xr
 
 from ._roots import bracketed_root
+from .explore import sweep
 from .params import Params
 from .segregation import thermal_diffusion_factor
-from .explore import sweep
 from .transport import relaxation_gaps
 
 __all__ = ["PhaseDiagram", "phase_diagram", "plot_phase_diagram"]
@@ -35,7 +35,9 @@ class PhaseDiagram(NamedTuple):
 def _lambda_and_gaps(p):
     gap_momentum, gap_temperature = relaxation_gaps(p)
     return dict(
-        Lambda=thermal_diffusion_factor(p), gap_momentum=gap_momentum, gap_temperature=gap_temperature
+        Lambda=thermal_diffusion_factor(p),
+        gap_momentum=gap_momentum,
+        gap_temperature=gap_temperature,
     )
 
 
@@ -60,7 +62,9 @@ def _refine(base, a, b, t0, log):
     return jax.vmap(one)(a, b, t0)
 
 
-def phase_diagram(base: Params, size_ratio, mass_ratio, *, log: bool = True, tol: float | None = None):
+def phase_diagram(
+    base: Params, size_ratio, mass_ratio, *, log: bool = True, tol: float | None = None
+):
     """Sign of Λ (Eq. 6.3) over the (ω, μ) grid at the other parameters of ``base``, and
     every branch of the marginal curve Λ = 0.
 
@@ -104,7 +108,9 @@ def phase_diagram(base: Params, size_ratio, mass_ratio, *, log: bool = True, tol
         return PhaseDiagram(grid, pd.DataFrame(columns=columns), log)
     n = len(ends)
     ends = np.asarray(ends)[np.arange(max(64, 1 << (n - 1).bit_length())) % n]  # pad: few compiles
-    xs, lam = _refine(base, *(jnp.asarray(e) for e in (ends[:, 0:2], ends[:, 2:4], ends[:, 4])), log)
+    xs, lam = _refine(
+        base, *(jnp.asarray(e) for e in (ends[:, 0:2], ends[:, 2:4], ends[:, 4])), log
+    )
     xs, lam = np.asarray(xs)[:n], np.asarray(lam)[:n]
     if tol is None:
         tol = 1e-8 if lam.dtype == np.float64 else 1e-4
@@ -124,8 +130,9 @@ def phase_diagram(base: Params, size_ratio, mass_ratio, *, log: bool = True, tol
 BNE_COLOR, RBNE_COLOR = "#f4d6a0", "#b9d3ee"
 
 
-def plot_phase_diagram(diagram: PhaseDiagram, ax, *, color="k", linestyle="-", label=None,
-                       shade=True, poles=True):
+def plot_phase_diagram(
+    diagram: PhaseDiagram, ax, *, color="k", linestyle="-", label=None, shade=True, poles=True
+):
     """Draw ``diagram`` on the matplotlib axes ``ax``: shaded BNE (Λ > 0) and RBNE (Λ < 0)
     regions, the converged marginal branches as lines, failed refinements as crosses, and
     hatched the region where a relaxation gap (:func:`jaxgran.relaxation_gaps`) is negative:
@@ -133,8 +140,11 @@ def plot_phase_diagram(diagram: PhaseDiagram, ax, *, color="k", linestyle="-", l
     g = diagram.grid
     w, m = g["size_ratio"].values, g["mass_ratio"].values
     if shade:
-        ax.contourf(w, m, np.sign(g["Lambda"].values.T), levels=[-2, 0, 2],
-                    colors=[RBNE_COLOR, BNE_COLOR])
+        ax.contourf(
+            w, m, np.sign(g["Lambda"].values.T), levels=[-2, 0, 2], colors=[RBNE_COLOR, BNE_COLOR]
+        )
+        ax.fill([], [], color=BNE_COLOR, label="BNE (Λ > 0)")
+        ax.fill([], [], color=RBNE_COLOR, label="RBNE (Λ < 0)")
     if poles:  # where a relaxation gap is negative the first-order theory breaks down
         gap = np.minimum(g["gap_momentum"].values, g["gap_temperature"].values).T
         if gap.min() < 0:
@@ -142,12 +152,24 @@ def plot_phase_diagram(diagram: PhaseDiagram, ax, *, color="k", linestyle="-", l
             ax.contour(w, m, gap, levels=[0.0], colors="0.35", linewidths=0.8)
     mg = diagram.marginal
     for k, (_, branch) in enumerate(mg[mg.converged].groupby("branch")):
-        ax.plot(branch.size_ratio, branch.mass_ratio, color=color, linestyle=linestyle,
-                label=label if k == 0 else None)
+        ax.plot(
+            branch.size_ratio,
+            branch.mass_ratio,
+            color=color,
+            linestyle=linestyle,
+            label=label if k == 0 else None,
+        )
     failed = mg[~mg.converged]
     if len(failed):
-        ax.plot(failed.size_ratio, failed.mass_ratio, "x", color="tab:red", ms=3, mew=0.6,
-                label="sign change, no zero (pole of Λ)" if shade else None)
+        ax.plot(
+            failed.size_ratio,
+            failed.mass_ratio,
+            "x",
+            color="tab:red",
+            ms=3,
+            mew=0.6,
+            label="sign change, no zero (pole of Λ)" if shade else None,
+        )
     if diagram.log:
         ax.set_xscale("log")
         ax.set_yscale("log")

@@ -1,3 +1,6 @@
+import subprocess
+import sys
+
 import jax
 import pytest
 
@@ -17,3 +20,8 @@ MIXTURES = [
 @pytest.fixture(params=range(len(MIXTURES)), ids=lambda i: f"mixture{i}")
 def mixture(request):
     return MIXTURES[request.param]
+
+
+def run_cli(*args):
+    """``python -m jaxgran ARGS`` in a subprocess (as a user would run it)."""
+    return subprocess.run([sys.executable, "-m", "jaxgran", *args], capture_output=True, text=True)

@@ -2,12 +2,11 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import jax
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import jaxgran as jg
 
@@ -61,10 +60,6 @@ def test_under_jit_the_check_raises_at_run_time():
 def test_only_two_dimensions():
     with pytest.raises(ValueError, match="d = 3 is not supported"):
         jg.Params(d=3)
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "jaxgran", *args], capture_output=True, text=True)
 
 
 def test_cli_json_matches_library():

@@ -1,11 +1,9 @@
 """`jaxgran figures` writes every PNG and CSV, and the CSV numbers are the library's."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import run_cli
 
 import jaxgran as jg
 from jaxgran.figures import FIGURES
@@ -16,8 +14,7 @@ PARAMS = ["alpha", "alpha0", "size_ratio", "mass_ratio", "phi", "lam", "gstar"]
 @pytest.fixture(scope="module")
 def figures_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("figures")
-    run = subprocess.run([sys.executable, "-m", "jaxgran", "figures", "--out", str(out)],
-                         capture_output=True, text=True)
+    run = run_cli("figures", "--out", str(out))
     assert run.returncode == 0, run.stderr
     assert "[7/7]" in run.stderr  # the progress display
     return out
@@ -57,27 +54,39 @@ def test_marginal_csv_points_are_zeros_of_lambda(figures_dir, label):
 
 
 def test_only_and_bad_label(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "jaxgran", "figures", "--only", "fig2",
-                          "--out", str(tmp_path)], capture_output=True, text=True)
+    run = run_cli("figures", "--only", "fig2", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig2.csv", "fig2.png"]
-    bad = subprocess.run([sys.executable, "-m", "jaxgran", "figures", "--only", "fig9"],
-                         capture_output=True, text=True)
+    bad = run_cli("figures", "--only", "fig9")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and "invalid choice" in bad.stderr
 
 
 def test_phase_diagram_cli(tmp_path):
     prefix = tmp_path / "pd" / "seg"
-    run = subprocess.run(
-        [sys.executable, "-m", "jaxgran", "phase-diagram", "--alpha", "0.8", "--phi", "0.1",
-         "--gstar", "-inf", "--size-ratio", "0.2:5:12", "--mass-ratio", "0.05:20:10", "--log",
-         "--out", str(prefix)], capture_output=True, text=True)
+    run = run_cli(
+        "phase-diagram",
+        "--alpha",
+        "0.8",
+        "--phi",
+        "0.1",
+        "--gstar",
+        "-inf",
+        "--size-ratio",
+        "0.2:5:12",
+        "--mass-ratio",
+        "0.05:20:10",
+        "--log",
+        "--out",
+        str(prefix),
+    )
     assert run.returncode == 0, run.stderr
     grid = pd.read_csv(f"{prefix}.csv")
     assert list(grid.columns) == ["size_ratio", "mass_ratio", "Lambda"] and len(grid) == 120
     r = grid.iloc[37]
-    p = jg.Params(alpha=0.8, phi=0.1, gstar=-np.inf, size_ratio=r.size_ratio, mass_ratio=r.mass_ratio)
+    p = jg.Params(
+        alpha=0.8, phi=0.1, gstar=-np.inf, size_ratio=r.size_ratio, mass_ratio=r.mass_ratio
+    )
     np.testing.assert_allclose(r.Lambda, jg.thermal_diffusion_factor(p), rtol=1e-12)
     marginal = pd.read_csv(f"{prefix}_marginal.csv")
     assert {"branch", "size_ratio", "mass_ratio", "Lambda", "converged"} <= set(marginal.columns)
@@ -85,17 +94,28 @@ def test_phase_diagram_cli(tmp_path):
     assert (tmp_path / "pd" / "seg.png").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("ranges,text", [
-    (["10:0.2:12", "0.05:20:10"], "inverted"),
-    (["0.2:5:1", "0.05:20:10"], "N >= 2"),
-    (["0.2:5", "0.05:20:10"], "LO:HI:N"),
-    (["0:5:4", "0.05:20:10"], "size_ratio must be finite and > 0"),
-])
+@pytest.mark.parametrize(
+    "ranges,text",
+    [
+        (["10:0.2:12", "0.05:20:10"], "inverted"),
+        (["0.2:5:1", "0.05:20:10"], "N >= 2"),
+        (["0.2:5", "0.05:20:10"], "LO:HI:N"),
+        (["0:5:4", "0.05:20:10"], "size_ratio must be finite and > 0"),
+    ],
+)
 def test_phase_diagram_cli_bad_ranges(tmp_path, ranges, text):
-    run = subprocess.run(
-        [sys.executable, "-m", "jaxgran", "phase-diagram", "--alpha", "0.8", "--size-ratio",
-         ranges[0], "--mass-ratio", ranges[1], "--log", "--out", str(tmp_path / "x")],
-        capture_output=True, text=True)
+    run = run_cli(
+        "phase-diagram",
+        "--alpha",
+        "0.8",
+        "--size-ratio",
+        ranges[0],
+        "--mass-ratio",
+        ranges[1],
+        "--log",
+        "--out",
+        str(tmp_path / "x"),
+    )
     assert run.returncode == 2 and "Traceback" not in run.stderr
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and text in lines[0], run.stderr

@@ -22,3 +22,11 @@ def test_notebook_runs(path, monkeypatch, tmp_path):
 
 def test_there_are_two_notebooks():
     assert [p.name for p in NOTEBOOKS] == ["01_theory_tour.ipynb", "02_phase_diagrams.ipynb"]
+
+
+def test_readme_example_runs():
+    readme = (pathlib.Path(__file__).parent.parent / "README.md").read_text()
+    block = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    namespace = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    assert namespace["diagram"].marginal.converged.any()

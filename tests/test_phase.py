@@ -28,7 +28,9 @@ def test_converged_points_are_zeros(diagram):
     assert len(ok) > 10
     assert np.all(abs(ok.Lambda) < 1e-8)
     for r in ok.sample(5, random_state=0).itertuples():  # recomputed independently
-        lam = jg.thermal_diffusion_factor(base.replace(size_ratio=r.size_ratio, mass_ratio=r.mass_ratio))
+        lam = jg.thermal_diffusion_factor(
+            base.replace(size_ratio=r.size_ratio, mass_ratio=r.mass_ratio)
+        )
         assert abs(lam) < 1e-8
 
 

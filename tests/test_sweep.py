@@ -24,8 +24,9 @@ def test_sweep_equals_point_by_point():
             for k, phi in enumerate(AXES["phi"]):
                 ref = jg.coefficients(BASE.replace(alpha=a, mass_ratio=m, phi=phi))
                 for key in jg.KEYS:
-                    np.testing.assert_allclose(ds[key].values[i, j, k], ref[key], rtol=1e-12,
-                                               atol=1e-14, err_msg=key)
+                    np.testing.assert_allclose(
+                        ds[key].values[i, j, k], ref[key], rtol=1e-12, atol=1e-14, err_msg=key
+                    )
 
 
 def test_scalar_function_and_labels():
@@ -60,8 +61,14 @@ def test_four_host_devices_give_identical_results():
     base = dict(alpha0=0.8, size_ratio=2.0, lam=0.5, gstar=-1.0)
     out = subprocess.run(
         [sys.executable, "-c", FOUR_DEVICES, json.dumps(AXES), json.dumps(base)],
-        capture_output=True, text=True, check=True,
-        env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu", "PATH": ""},
+        capture_output=True,
+        text=True,
+        check=True,
+        env={
+            "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
+            "JAX_PLATFORMS": "cpu",
+            "PATH": "",
+        },
     )
     four = json.loads(out.stdout)
     one = jg.sweep(jg.coefficients, jg.Params(**base), chunk_size=10, **AXES)
