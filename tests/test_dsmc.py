@@ -1,0 +1,237 @@
+"""DSMC of the Δ-model: collision rules, conservation, steady state, diffusion, determinism."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxgran as jg
+from jaxgran import dsmc
+
+
+def dilute(n_sigma2=0.1, **kw):
+    return jg.Params(phi=jg.solid_fraction(n_sigma2), **kw)
+
+
+@pytest.mark.parametrize("alpha,delta", [(1.0, 0.0), (0.7, 0.3)])
+def test_one_gas_collision_eq_1_4(alpha, delta):
+    rng = np.random.default_rng(1)
+    v1, v2 = rng.normal(size=(2, 50, 2))
+    angle = rng.uniform(0, 2 * np.pi, 50)
+    sigma = np.stack([np.cos(angle), np.sin(angle)], -1)
+    w1, w2 = dsmc.collide_gas(v1, v2, sigma, alpha, delta)
+    s, s_after = np.sum(sigma * (v1 - v2), -1), np.sum(sigma * (w1 - w2), -1)
+    np.testing.assert_allclose(s_after, -alpha * s - 2 * delta, atol=1e-14)
+    np.testing.assert_allclose(w1 + w2, v1 + v2, atol=1e-14)  # momentum
+    tangent = np.stack([-sigma[:, 1], sigma[:, 0]], -1)
+    np.testing.assert_allclose(
+        np.sum(tangent * (w1 - w2), -1), np.sum(tangent * (v1 - v2), -1), atol=1e-14
+    )
+    if alpha == 1 and delta == 0:
+        np.testing.assert_allclose(np.sum(w1**2 + w2**2, -1), np.sum(v1**2 + v2**2, -1), rtol=1e-14)
+
+
+def test_one_tracer_collision_eq_2_2_4bis():
+    rng = np.random.default_rng(2)
+    v1, v2 = rng.normal(size=(2, 50, 2))
+    angle = rng.uniform(0, 2 * np.pi, 50)
+    sigma = np.stack([np.cos(angle), np.sin(angle)], -1)
+    mu, alpha0, delta0 = 3.0, 0.6, 0.4
+    M, M0 = 1 / (1 + mu), mu / (1 + mu)
+    w1, w2 = dsmc.collide_tracer(v1, v2, sigma, alpha0, delta0, M, M0)
+    s, s_after = np.sum(sigma * (v1 - v2), -1), np.sum(sigma * (w1 - w2), -1)
+    np.testing.assert_allclose(s_after, -alpha0 * s - 2 * delta0, atol=1e-14)
+    np.testing.assert_allclose(mu * w1 + w2, mu * v1 + v2, atol=1e-13)  # m0 v1 + m v2
+
+
+def small_run(p, n=300, tracers=40, steps=300, key=0):
+    cfg = dsmc.make_config(p, particles=n, tracers=tracers, max_lag=100)
+    s = dsmc.init(p, cfg, jax.random.PRNGKey(key))
+    return cfg, s, jax.jit(dsmc._advance, static_argnums=(1, 2))(s, cfg, steps)
+
+
+def test_gas_conserves_momentum_and_elastic_energy():
+    cfg, s0, s = small_run(dilute(alpha=1.0))
+    assert int(s.collisions_gg) > 300
+    np.testing.assert_allclose(s.v.sum(0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum(s.v**2), np.sum(s0.v**2), rtol=1e-12)
+    cfg, s0, s = small_run(dilute(alpha=0.6, mass_ratio=2.0, lam=3.0))
+    np.testing.assert_allclose(s.v.sum(0), 0.0, atol=1e-12)  # tracers do not kick the gas
+    assert int(s.violations) == 0
+
+
+def test_kick_mode_conserves_total_momentum():
+    p = dilute(alpha=0.8, mass_ratio=2.5, lam=2.0)
+    cfg = dsmc.make_config(p, particles=300, tracers=1, kick=True, max_lag=100)
+    s0 = dsmc.init(p, cfg, jax.random.PRNGKey(4))
+    s = jax.jit(dsmc._advance, static_argnums=(1, 2))(s0, cfg, 2000)
+    assert int(s.collisions_tg) > 10
+    total = lambda st: np.asarray(st.v.sum(0) + 2.5 * st.vt.sum(0))
+    np.testing.assert_allclose(total(s), total(s0), atol=1e-11)
+
+
+def test_same_candidates_as_a_sequential_loop():
+    """The parallel rounds give exactly the result of processing the slots one by one."""
+    p = dilute(alpha=0.7, mass_ratio=2.0, lam=1.5)
+    # a long step (dt = tau) on few particles: many candidates share a particle
+    cfg = dsmc.make_config(p, particles=40, tracers=8, max_lag=10, steps_per_collision=1)
+    s = dsmc.init(p, cfg, jax.random.PRNGKey(5))
+    key = jax.random.PRNGKey(6)
+    v, vt, n_gg, n_tg, bad = dsmc._collide_all(s, cfg, key)
+    # the same draws, processed sequentially in numpy
+    m, N, N0, Kg, Kt = s.model, cfg.particles, cfg.tracers, cfg.capacity_gg, cfg.capacity_tg
+    V = np.concatenate([np.asarray(s.v), np.asarray(s.vt)])
+    vmax, vtmax = np.sqrt((V[:N] ** 2).sum(1).max()), np.sqrt((V[N:] ** 2).sum(1).max())
+    w, w0 = 2 * vmax + 2 * float(m.delta), vtmax + vmax + 2 * float(m.delta0)
+    k1, k2 = jax.random.split(key)
+    ag, bg, ug = map(np.asarray, dsmc._candidates(k1, Kg, N, N, True))
+    at, bt, ut = map(np.asarray, dsmc._candidates(k2, Kt, N0, N, False))
+    q = [float(m.rate_gg) * w / Kg, float(m.rate_tg) * w0 / Kt]
+    hits = [0, 0]
+    slots = [(ag[i], bg[i], ug[i], 0, w) for i in range(Kg)] + [
+        (N + at[i], bt[i], ut[i], 1, w0) for i in range(Kt)
+    ]
+    for a, b, u, kind, maj in slots:
+        if not u < q[kind]:
+            continue
+        g = V[a] - V[b]
+        speed = np.sqrt(g @ g)
+        r = u / q[kind] * maj
+        if not r < speed:
+            continue
+        sig = np.asarray(dsmc._unit_vector(g, speed, 2 * r / speed - 1))
+        if kind == 0:
+            V[a], V[b] = map(
+                np.asarray, dsmc.collide_gas(V[a], V[b], sig, float(m.alpha), float(m.delta))
+            )
+        else:
+            V[a] = np.asarray(
+                dsmc.collide_tracer(
+                    V[a], V[b], sig, float(m.alpha0), float(m.delta0), float(m.M), float(m.M0)
+                )[0]
+            )
+        hits[kind] += 1
+    assert hits[0] > 3 and (hits[0], hits[1]) == (int(n_gg), int(n_tg))
+    np.testing.assert_allclose(np.concatenate([v, vt]), V, rtol=1e-13, atol=1e-14)
+
+
+def test_elastic_collision_frequency_is_enskog():
+    res, _, _ = dsmc.run(
+        dilute(0.2, alpha=1.0),
+        particles=500,
+        tracers=8,
+        replicas=4,
+        collision_times=100,
+        equilibration=5,
+    )
+    r = res[0]
+    enskog = math.sqrt(2 * math.pi) * jg.chi(jg.solid_fraction(0.2)) * 0.2 * math.sqrt(2 * r["T"])
+    assert abs(r["collision_frequency"] / enskog - 1) < 0.02
+    assert r["violations"] == 0
+
+
+def test_steady_state_delta_star_and_gamma0():
+    p = dilute(alpha=0.8, size_ratio=2.0, mass_ratio=4.0)
+    res, _, _ = dsmc.run(
+        p, particles=1000, tracers=200, replicas=2, collision_times=100, equilibration=20
+    )
+    r = res[0]
+    assert abs(r["delta_star"] / jg.delta_star(0.8) - 1) < 0.03
+    assert abs(r["gamma0"] / jg.gamma0(p) - 1) < 0.04
+
+
+def test_elastic_tracer_diffusion_matches_first_sonine():
+    """Elastic disks: the first Sonine D0* is ~3% below the exact (DSMC) value."""
+    res, _, _ = dsmc.run(
+        dilute(alpha=1.0),
+        particles=500,
+        tracers=4000,
+        replicas=2,
+        collision_times=400,
+        equilibration=5,
+    )
+    r = res[0]
+    assert r["D0_err"] < 0.012 * r["D0"]
+    assert abs(r["D0"] / r["theory_D0"] - 1) < 0.05
+
+
+def test_same_seed_same_numbers_and_vmap_equals_separate_runs():
+    p = dilute(alpha=0.7, lam=2.0)
+    cfg = dsmc.make_config(p, particles=100, tracers=16, max_lag=50)
+    keys = jax.random.split(jax.random.PRNGKey(9), 3)
+    adv = jax.jit(dsmc._advance, static_argnums=(1, 2))
+    separate = [adv(dsmc.init(p, cfg, k), cfg, 150) for k in keys]
+    batched = jax.jit(jax.vmap(lambda k: dsmc._advance(dsmc.init(p, cfg, k), cfg, 150)))(keys)
+    for i, s in enumerate(separate):  # the same collisions; floats equal up to XLA's reordering
+        for a, b in zip(jax.tree_util.tree_leaves(s), jax.tree_util.tree_leaves(batched)):
+            a, b = np.asarray(a), np.asarray(b)[i]
+            if np.issubdtype(a.dtype, np.integer):
+                np.testing.assert_array_equal(a, b)
+            else:
+                np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+    assert int(separate[0].collisions_gg) > 50
+    again = adv(dsmc.init(p, cfg, keys[0]), cfg, 150)
+    np.testing.assert_array_equal(again.v, separate[0].v)
+
+
+def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch):
+    p = dilute(alpha=0.8, mass_ratio=2.0)
+    kw = dict(
+        particles=200,
+        tracers=16,
+        replicas=2,
+        collision_times=20,
+        equilibration=4,
+        chunk_collisions=4,
+        key=3,
+    )
+    full, state_full, _ = dsmc.run(p, **kw)
+    calls = {"n": 0}
+    advance = dsmc._advance_jit
+
+    def interrupted(*args):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return advance(*args)
+
+    path = tmp_path / "ck.pkl"
+    monkeypatch.setattr(dsmc, "_advance_jit", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        dsmc.run(p, checkpoint=path, **kw)
+    monkeypatch.setattr(dsmc, "_advance_jit", advance)
+    resumed, state_resumed, _ = dsmc.run(p, resume=path, **kw)
+    for a, b in zip(
+        jax.tree_util.tree_leaves(state_full), jax.tree_util.tree_leaves(state_resumed)
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert resumed[0]["D0"] == full[0]["D0"]
+
+
+def test_vectorized_over_parameter_points():
+    p = dilute(alpha=jnp.array([0.6, 1.0]), lam=jnp.array([4.0, 1.0]))
+    res, _, _ = dsmc.run(p, particles=200, tracers=16, collision_times=10, equilibration=2)
+    assert len(res) == 2 and res[1]["delta_star"] == 0.0 and res[0]["delta_star"] > 0.2
+
+
+@pytest.mark.parametrize(
+    "kw,text",
+    [
+        (dict(particles=1), "particles must be >= 2"),
+        (dict(tracers=0), "tracers must be >= 1"),
+        (dict(steps_per_collision=0), "no longer than the mean collision time"),
+        (dict(kick=True, tracers=4), "needs tracers = 1"),
+        (dict(collision_times=-1), "collision_times must be > 0"),
+        (dict(replicas=0), "replicas must be >= 1"),
+    ],
+)
+def test_bad_input(kw, text):
+    with pytest.raises(ValueError, match=text):
+        dsmc.run(dilute(alpha=0.8), **{**dict(particles=50, tracers=8, collision_times=1), **kw})
+
+
+def test_bad_params():
+    with pytest.raises(ValueError, match="alpha must be in"):
+        dsmc.run(dilute(alpha=1.3), particles=50, tracers=8, collision_times=1)
