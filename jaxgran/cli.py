@@ -37,17 +37,18 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _add_params(parser, ratios=True):
+def _add_params(parser, ratios=True, gas_state=True):
     parser.add_argument("--alpha", type=float, required=True, help="gas restitution α in (0, 1]")
     parser.add_argument("--alpha0", type=float, help="tracer restitution α0 (default: --alpha)")
     if ratios:
         parser.add_argument("--size-ratio", type=float, default=1.0, help="ω = σ0/σ (default 1)")
         parser.add_argument("--mass-ratio", type=float, default=1.0, help="μ = m0/m (default 1)")
-    parser.add_argument("--phi", type=float, default=0.0, help="solid fraction φ (default 0)")
     parser.add_argument("--lam", type=float, default=1.0, help="λ = Δ0/Δ (default 1)")
-    parser.add_argument(
-        "--gstar", type=float, default=0.0, help="reduced gravity g* (default 0; inf/-inf allowed)"
-    )
+    if gas_state:
+        parser.add_argument("--phi", type=float, default=0.0, help="solid fraction φ (default 0)")
+        parser.add_argument(
+            "--gstar", type=float, default=0.0, help="reduced gravity g* (default 0; ±inf allowed)"
+        )
 
 
 def _params(args):
@@ -99,7 +100,7 @@ def _range(text):
 def _figures(args):
     from .figures import make_figures
 
-    make_figures(args.only, out=args.out)
+    make_figures(args.only, out=args.out, dsmc=args.dsmc)
 
 
 def _phase_diagram(args):
@@ -143,6 +144,40 @@ def _phase_diagram(args):
     )
 
 
+def _dsmc(args):
+    from . import dsmc
+    from .checks import check
+    from .gas import solid_fraction
+
+    phi = solid_fraction(check("n_sigma2", args.density))
+    p = _params(args).replace(phi=phi)
+    results, _, _ = dsmc.run(
+        p,
+        key=args.seed,
+        replicas=args.replicas,
+        collision_times=args.collision_times,
+        equilibration=args.equilibration,
+        particles=args.particles,
+        tracers=args.tracers,
+        kick=args.kick,
+        steps_per_collision=args.steps_per_collision,
+        progress=True,
+        checkpoint=args.checkpoint,
+        resume=args.resume,
+    )
+    r = {k: v for k, v in results[0].items() if k not in ("lags", "msd")}
+    if args.json:
+        print(json.dumps(r))
+        return
+    print(
+        f"DSMC  α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
+        f"λ={p.lam:g} nσ²={args.density:g}  N={args.particles} N0={args.tracers} "
+        f"replicas={args.replicas}"
+    )
+    for key, value in r.items():
+        print(f"  {key:<20}{value:>+22.12g}")
+
+
 def build_parser():
     parser = _Parser(prog="jaxgran", description="Tracer diffusion in the Δ-model granular gas.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -151,16 +186,18 @@ def build_parser():
     coef.add_argument("--json", action="store_true", help="print one JSON object")
     coef.set_defaults(run=_coefficients)
 
-    from .figures import FIGURES
+    from .figures import DSMC_FIGURES, FIGURES
 
-    figs = sub.add_parser("figures", help="regenerate the paper's theory figures (PNG + CSV)")
+    labels = list(FIGURES) + list(DSMC_FIGURES)
+    figs = sub.add_parser("figures", help="regenerate the paper's figures (PNG + CSV)")
     figs.add_argument(
         "--only",
         nargs="+",
-        choices=list(FIGURES),
+        choices=labels,
         metavar="LABEL",
-        help=f"only these labels ({', '.join(FIGURES)})",
+        help=f"only these labels ({', '.join(labels)})",
     )
+    figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)
 
@@ -173,6 +210,43 @@ def build_parser():
         "--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv"
     )
     pd.set_defaults(run=_phase_diagram)
+
+    ds = sub.add_parser("dsmc", help="DSMC of the Δ-model: tracer diffusion from the MSD")
+    _add_params(ds, gas_state=False)
+    ds.set_defaults(phi=0.0, gstar=0.0)
+    ds.add_argument(
+        "--density",
+        type=float,
+        default=0.1,
+        metavar="NSIGMA2",
+        help="reduced density n σ² (default 0.1)",
+    )
+    ds.add_argument("--particles", type=int, default=4000, help="gas particles N (default 4000)")
+    ds.add_argument("--tracers", type=int, default=400, help="tracers N0 (default 400)")
+    ds.add_argument("--replicas", type=int, default=1, help="independent replicas (default 1)")
+    ds.add_argument(
+        "--collision-times",
+        type=float,
+        default=200.0,
+        help="measured run length in mean free times (default 200)",
+    )
+    ds.add_argument(
+        "--equilibration", type=float, default=20.0, help="discarded mean free times (default 20)"
+    )
+    ds.add_argument(
+        "--steps-per-collision",
+        type=int,
+        default=50,
+        help="time steps per mean free time (default 50)",
+    )
+    ds.add_argument(
+        "--kick", action="store_true", help="the tracer also kicks its partners (needs --tracers 1)"
+    )
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--checkpoint", metavar="FILE", help="save the state after every chunk")
+    ds.add_argument("--resume", metavar="FILE", help="continue from a checkpoint")
+    ds.add_argument("--json", action="store_true", help="print one JSON object")
+    ds.set_defaults(run=_dsmc)
     return parser
 
 

@@ -494,7 +494,9 @@ def run(
     for ``equilibration`` then ``collision_times`` mean free times, ``replicas`` independent
     replicas per point, in chunks of ``chunk_collisions`` mean free times. Returns
     ``(results, state, config)``; ``results`` is a list (one dict per point) of
-    :func:`measure` outputs plus ``theory_D0`` and ``wall_s``.
+    :func:`measure` outputs plus ``theory_D0`` (first Sonine, Eq. 4.4), ``wall_s`` and
+    ``collisions_per_s`` (every collision of the run, equilibration included, over the wall
+    time including compilation).
 
     ``checkpoint``: file written after every chunk (and on KeyboardInterrupt);
     ``resume``: continue from such a file (same arguments), giving results identical to an
@@ -532,12 +534,14 @@ def run(
         pj = jax.tree_util.tree_map(jnp.asarray, points)
         state = jax.jit(jax.vmap(jax.vmap(lambda q, k: init(q, config, k), (None, 0))))(pj, keys)
         done = 0
+    processed = 0  # collisions of the equilibration (the counters restart after it)
     try:
         while done < n_total:
             n = min(chunk, (n_equil - done) if done < n_equil else n_total - done)
             state = _advance_jit(state, config, n)
             done += n
             if done == n_equil:
+                processed += int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
                 state = _fresh_jit(state, config)
             if checkpoint is not None:
                 _save(checkpoint, state, done)
@@ -556,16 +560,16 @@ def run(
     wall = time.perf_counter() - t0
     if progress:
         sys.stderr.write("\n")
+    processed += int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
     results = []
     for i in range(n_points):
-        si = jax.tree_util.tree_map(lambda x: x[i], state)
-        pi = jax.tree_util.tree_map(lambda x: float(x[i]), points)
+        si = jax.tree_util.tree_map(lambda x, i=i: x[i], state)
+        pi = jax.tree_util.tree_map(lambda x, i=i: float(x[i]), points)
         r = measure(si, config)
         r.update(
             theory_D0=float(D0_theory(pi)),
             wall_s=wall,
-            collisions_per_s=float(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
-            / wall,
+            collisions_per_s=processed / wall,  # all points and replicas, compile included
         )
         results.append(r)
     return results, state, config

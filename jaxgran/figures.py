@@ -18,7 +18,7 @@ from .params import Params
 from .phase import phase_diagram, plot_phase_diagram
 from .theory import coefficients
 
-__all__ = ["FIGURES", "make_figures"]
+__all__ = ["DSMC_FIGURES", "FIGURES", "make_figures"]
 
 ALPHAS = np.linspace(0.1, 1.0, 91)  # common alpha = alpha0; the last point is elastic
 PANELS = "abc"
@@ -236,16 +236,20 @@ FIGURES = {
 }
 
 
-def make_figures(labels=None, out="figures", progress=True):
-    """Regenerate the figures ``labels`` (default: all) into ``out``; returns the labels."""
-    labels = list(FIGURES) if labels is None else list(labels)
-    unknown = [lab for lab in labels if lab not in FIGURES]
+def make_figures(labels=None, out="figures", progress=True, dsmc=False):
+    """Regenerate the figures ``labels`` (default: every theory figure, plus the DSMC ones
+    of :data:`DSMC_FIGURES` if ``dsmc``) into ``out``; returns the labels."""
+    registry = {**FIGURES, **DSMC_FIGURES}
+    if labels is None:
+        labels = list(FIGURES) + (list(DSMC_FIGURES) if dsmc else [])
+    labels = list(labels)
+    unknown = [lab for lab in labels if lab not in registry]
     if unknown:
-        raise ValueError(f"unknown figure label(s) {unknown}; choose from {list(FIGURES)}")
+        raise ValueError(f"unknown figure label(s) {unknown}; choose from {list(registry)}")
     t0 = time.perf_counter()
     for k, label in enumerate(labels):
         t = time.perf_counter()
-        FIGURES[label](out)
+        registry[label](out)
         if progress:
             sys.stderr.write(
                 f"[{k + 1}/{len(labels)}] {label}: {time.perf_counter() - t:.1f} s "
@@ -254,3 +258,178 @@ def make_figures(labels=None, out="figures", progress=True):
     if progress:
         sys.stderr.write(f"done in {time.perf_counter() - t0:.1f} s\n")
     return labels
+
+
+# ------------------------------------------------------------------ DSMC figures (Sec. 6)
+DSMC_RUN = dict(particles=4000, tracers=400, collision_times=200.0, equilibration=20.0)
+SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
+
+
+def _dsmc_points(points, n_sigma2, **run_kw):
+    """One vectorized DSMC run over a list of parameter dicts; returns the result dicts."""
+    from . import dsmc
+    from .gas import solid_fraction
+
+    batch = Params(
+        **{f: jnp.asarray([q[f] for q in points]) for f in points[0]},
+        phi=jnp.full(len(points), solid_fraction(n_sigma2)),
+    )
+    results, _, _ = dsmc.run(batch, progress=True, **{**DSMC_RUN, **run_kw})
+    return results
+
+
+def fig_simcaseI(out="figures", **run_kw):
+    """Fig. simcaseI: D0*(α)/D0*(1) for ω = μ = 1, α = α0, λ = 0.5 and 4 (DSMC points with
+    error bars over the first-Sonine lines; nσ² = 0.1, which the ratio does not depend on)."""
+    n_sigma2 = 0.1
+    points = [dict(alpha=a, alpha0=a, lam=lam) for lam in (0.5, 4.0) for a in SIMCASE_I_ALPHAS]
+    res = _dsmc_points(points, n_sigma2, **run_kw)
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    rows = []
+    for lam, color in ((0.5, "tab:blue"), (4.0, "tab:red")):
+        p, c = _alpha_curves(Params(lam=lam))
+        ax.plot(ALPHAS, c["D0"] / c["D0"][-1], color=color, label=f"theory, $\\lambda={lam:g}$")
+        sel = [(q, r) for q, r in zip(points, res) if q["lam"] == lam]
+        ref = next(r for q, r in sel if q["alpha"] == 1.0)
+        for q, r in sel:
+            ratio = r["D0"] / ref["D0"]
+            err = (
+                ratio * math.hypot(r["D0_err"] / r["D0"], ref["D0_err"] / ref["D0"])
+                if q["alpha"] < 1
+                else 0.0
+            )
+            theory = r["theory_D0"] / ref["theory_D0"]
+            rows.append(
+                dict(
+                    label="fig.simcaseI",
+                    lam=lam,
+                    alpha=q["alpha"],
+                    alpha0=q["alpha"],
+                    size_ratio=1.0,
+                    mass_ratio=1.0,
+                    n_sigma2=n_sigma2,
+                    D0=r["D0"],
+                    D0_err=r["D0_err"],
+                    theory_D0=r["theory_D0"],
+                    ratio=ratio,
+                    ratio_err=err,
+                    theory_ratio=theory,
+                    deviation=ratio / theory - 1,
+                )
+            )
+        x = [q["alpha"] for q, _ in sel]
+        y = [row["ratio"] for row in rows if row["lam"] == lam]
+        e = [row["ratio_err"] for row in rows if row["lam"] == lam]
+        ax.errorbar(
+            x, y, yerr=e, fmt="o", color=color, ms=5, capsize=2, label=f"DSMC, $\\lambda={lam:g}$"
+        )
+    ax.set_xlabel(r"$\alpha=\alpha_0$")
+    ax.set_ylabel(r"$D_0^*(\alpha)/D_0^*(1)$")
+    ax.set_title(r"case I: $\omega=\mu=1$")
+    ax.legend(fontsize=8)
+    return _save(fig, rows, "fig.simcaseI", out)
+
+
+def fig_simcaseII(out="figures", **run_kw):
+    """Fig. simcaseII: D0*(ω) for μ = ω², α = α0 = 0.8, λ = 2, nσ² = 0.1 (DSMC and theory)."""
+    n_sigma2, alpha, lam = 0.1, 0.8, 2.0
+    from .gas import solid_fraction
+    from .transport import D0
+
+    points = [
+        dict(alpha=alpha, alpha0=alpha, lam=lam, size_ratio=w, mass_ratio=w**2)
+        for w in SIMCASE_II_OMEGAS
+    ]
+    res = _dsmc_points(points, n_sigma2, **run_kw)
+    w_line = np.linspace(SIMCASE_II_OMEGAS[0], SIMCASE_II_OMEGAS[-1], 101)
+    line = jax.vmap(
+        lambda w: D0(
+            Params(
+                alpha=alpha, lam=lam, size_ratio=w, mass_ratio=w**2, phi=solid_fraction(n_sigma2)
+            )
+        )
+    )(jnp.asarray(w_line))
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    ax.plot(w_line, np.asarray(line), "k-", label="theory (first Sonine)")
+    ax.errorbar(
+        SIMCASE_II_OMEGAS,
+        [r["D0"] for r in res],
+        yerr=[r["D0_err"] for r in res],
+        fmt="o",
+        color="k",
+        ms=5,
+        capsize=2,
+        label="DSMC",
+    )
+    rows = [
+        dict(
+            label="fig.simcaseII",
+            lam=lam,
+            alpha=alpha,
+            alpha0=alpha,
+            size_ratio=q["size_ratio"],
+            mass_ratio=q["mass_ratio"],
+            n_sigma2=n_sigma2,
+            D0=r["D0"],
+            D0_err=r["D0_err"],
+            theory_D0=r["theory_D0"],
+            deviation=r["D0"] / r["theory_D0"] - 1,
+        )
+        for q, r in zip(points, res)
+    ]
+    ax.set_xlabel(r"$\omega=\sigma_0/\sigma$ ($\mu=\omega^2$)")
+    ax.set_ylabel(r"$D_0^*$")
+    ax.set_title(r"case II: $\alpha=\alpha_0=0.8$, $\lambda=2$, $n\sigma^2=0.1$")
+    ax.legend(fontsize=8)
+    return _save(fig, rows, "fig.simcaseII", out)
+
+
+def fig_msd_dsmc(out="figures", **run_kw):
+    """Tracer MSD from DSMC at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8 (log–log): a
+    ballistic regime (slope 2) for t ≲ τ, then the diffusive one (slope 1)."""
+    n_sigma2 = 0.4
+    alphas = (0.2, 0.5, 0.8)
+    points = [dict(alpha=a, alpha0=a, lam=4.0) for a in alphas]
+    res = _dsmc_points(points, n_sigma2, **run_kw)
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    rows = []
+    for a, r, color in zip(alphas, res, ("tab:red", "tab:green", "tab:blue")):
+        t, msd = r["lags"], r["msd"]
+        ax.loglog(t, msd, "-", color=color, label=f"$\\alpha={a:g}$")
+        v2 = 2 * r["T"] * r["gamma0"]  # <v0^2> = 2 T0/m0 (d = 2, m0 = m = 1)
+        ax.loglog(t[t < 2], v2 * t[t < 2] ** 2, ":", color=color, lw=1)
+        D = r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))  # back from D0* to D_tracer
+        ax.loglog(t[t > 5], 4 * D * t[t > 5], "--", color=color, lw=1)
+        rows += [
+            dict(
+                label="fig.MSD_dsmc",
+                alpha=a,
+                lam=4.0,
+                n_sigma2=n_sigma2,
+                t=ti,
+                msd=mi,
+                ballistic=v2 * ti**2,
+                diffusive=4 * D * ti,
+            )
+            for ti, mi in zip(t, msd)
+        ]
+    ax.set_xlabel(r"$t$ (units $\sigma\sqrt{m/2T}$)")
+    ax.set_ylabel("MSD")
+    ax.set_title(r"DSMC, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$", fontsize=10)
+    ax.text(
+        0.02,
+        0.02,
+        "dotted: ballistic $t^2$; dashed: diffusive $4Dt$",
+        transform=ax.transAxes,
+        fontsize=8,
+    )
+    ax.legend(fontsize=8)
+    return _save(fig, rows, "fig.MSD_dsmc", out)
+
+
+DSMC_FIGURES = {
+    "fig.simcaseI": fig_simcaseI,
+    "fig.simcaseII": fig_simcaseII,
+    "fig.MSD_dsmc": fig_msd_dsmc,
+}

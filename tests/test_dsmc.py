@@ -235,3 +235,95 @@ def test_bad_input(kw, text):
 def test_bad_params():
     with pytest.raises(ValueError, match="alpha must be in"):
         dsmc.run(dilute(alpha=1.3), particles=50, tracers=8, collision_times=1)
+
+
+def test_dsmc_cli_json_and_seed():
+    import json
+
+    from conftest import run_cli
+
+    args = [
+        "dsmc",
+        "--alpha",
+        "0.8",
+        "--size-ratio",
+        "1.5",
+        "--mass-ratio",
+        "2",
+        "--lam",
+        "2",
+        "--density",
+        "0.2",
+        "--particles",
+        "200",
+        "--tracers",
+        "16",
+        "--replicas",
+        "2",
+        "--collision-times",
+        "5",
+        "--equilibration",
+        "1",
+        "--seed",
+        "7",
+        "--json",
+    ]
+    out = run_cli(*args)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    keys = {
+        "D0",
+        "D0_err",
+        "delta_star",
+        "gamma0",
+        "a2",
+        "collisions",
+        "wall_s",
+        "collisions_per_s",
+    }
+    assert keys <= set(r) and r["collisions"] > 1000
+    assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
+    p = jg.Params(alpha=0.8, size_ratio=1.5, mass_ratio=2.0, lam=2.0, phi=jg.solid_fraction(0.2))
+    np.testing.assert_allclose(r["theory_D0"], jg.D0(p), rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "args,text",
+    [
+        (["--particles", "1"], "particles must be >= 2"),
+        (["--steps-per-collision", "0"], "no longer than the mean collision time"),
+        (["--alpha", "1.5"], "alpha must be in (0, 1]"),
+        (["--density", "1.3"], "n_sigma2 must be in"),
+    ],
+)
+def test_dsmc_cli_bad_input(args, text):
+    from conftest import run_cli
+
+    out = run_cli("dsmc", "--alpha", "0.8", "--particles", "50", "--tracers", "8", *args)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0], out.stderr
+
+
+def test_dsmc_figures_write_their_numbers(tmp_path):
+    import pandas as pd
+
+    from jaxgran import figures
+
+    tiny = dict(particles=200, tracers=16, collision_times=10, equilibration=2)
+    figures.fig_simcaseI(str(tmp_path), **tiny)
+    figures.fig_simcaseII(str(tmp_path), **tiny)
+    figures.fig_msd_dsmc(str(tmp_path), **tiny)
+    for label in ("fig.simcaseI", "fig.simcaseII", "fig.MSD_dsmc"):
+        assert (tmp_path / f"{label}.png").stat().st_size > 1000
+    one = pd.read_csv(tmp_path / "fig.simcaseI.csv")
+    assert len(one) == 18
+    for r in one.itertuples():
+        p = jg.Params(alpha=r.alpha, lam=r.lam, phi=jg.solid_fraction(r.n_sigma2))
+        np.testing.assert_allclose(r.theory_D0, jg.D0(p), rtol=1e-12)
+        ref = one[(one.lam == r.lam) & (one.alpha == 1.0)].iloc[0]
+        np.testing.assert_allclose(r.ratio, r.D0 / ref.D0, rtol=1e-12)
+    two = pd.read_csv(tmp_path / "fig.simcaseII.csv")
+    np.testing.assert_allclose(two.mass_ratio, two.size_ratio**2)
+    msd = pd.read_csv(tmp_path / "fig.MSD_dsmc.csv")
+    assert set(msd.alpha) == {0.2, 0.5, 0.8} and (msd.msd > 0).all()
