@@ -125,7 +125,8 @@ def numba_worker(steps):
 
 
 def child(kind, replicas, steps):
-    out = jax_worker(replicas, steps) if kind == "jax" else numba_worker(steps)
+    # the sequential reference is fast: time 20x more steps so that its clock is not noise
+    out = jax_worker(replicas, steps) if kind == "jax" else numba_worker(20 * steps)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(out))
 
@@ -150,7 +151,7 @@ def main():
 
     print(
         f"DSMC, N = {N}, N0 = {N0}, alpha = {ALPHA}, lambda = {LAM}, n sigma^2 = {N_SIGMA2}, "
-        f"dt = tau/{SPC}, {args.steps} timed steps after a warm-up"
+        f"dt = tau/{SPC}, {args.steps} timed steps (numba: {20 * args.steps}) after a warm-up"
     )
     ref = spawn("numba", 1)
     ref_rate = ref["collisions"] / ref["wall_s"]

@@ -261,7 +261,7 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False):
 
 
 # ------------------------------------------------------------------ DSMC figures (Sec. 6)
-DSMC_RUN = dict(particles=4000, tracers=400, collision_times=200.0, equilibration=20.0)
+DSMC_RUN = dict(particles=4000, tracers=400, replicas=4, collision_times=200.0, equilibration=20.0)
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 
