@@ -12,7 +12,7 @@ Measured in one run, on the same machine:
 The reference formulas below are an independent transcription of the paper (for the loop
 and the hand-derived variant), so the run also reports how far the three agree.
 
-Usage: python benchmarks/bench_theory.py [--points 100000] [--loop-points 2000] [--repeat 7]
+Usage: python benchmarks/bench_theory.py [--points 100000] [--loop-points 10000] [--repeat 7]
 """
 
 import argparse
@@ -215,7 +215,7 @@ def timed(fn, *args, repeat):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=100_000)
-    ap.add_argument("--loop-points", type=int, default=2000)
+    ap.add_argument("--loop-points", type=int, default=10000)
     ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
 
