@@ -147,6 +147,7 @@ def make_config(
     """A :class:`Config` able to run every parameter point of ``p`` (its fields may be arrays
     of points): the candidate capacities bound E at the largest likely majorant."""
     p = check_params(p)
+    require(p.phi, lambda x, xp: x > 0, "the DSMC needs a density n sigma^2 > 0 (phi > 0)")
     if particles < 2:
         raise ValueError(f"particles must be >= 2, got {particles}")
     if tracers < 1:
@@ -193,7 +194,7 @@ def make_config(
 
 def model(p: Params, config: Config) -> Model:
     """The constants of the simulation at parameter point ``p`` (traceable)."""
-    n = 4.0 * p.phi / math.pi  # n sigma^2, Eq. (1.14)
+    n = gas.reduced_density(p.phi)  # n sigma^2, Eq. (1.14)
     ds = gas.delta_star(p.alpha)
     chi = gas.chi(p.phi)
     tau = 1.0 / (SQRT_2PI * chi * n)  # v0 = 1
