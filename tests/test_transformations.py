@@ -138,3 +138,31 @@ def test_whole_domain_is_finite():
     assert np.all(np.asarray(c["gamma0"]) > 0)
     # the root is a root everywhere: |zeta0*| small against the size of its two terms
     assert np.all(abs(np.asarray(c["zeta0"])) < 1e-9 * np.maximum(1.0, np.asarray(c["nu_D"])))
+
+
+FLOAT32_DOMAIN = """
+import itertools, math, sys
+import numpy as np
+import jax, jax.numpy as jnp
+import jaxgran as jg
+axes = dict(alpha=[0.05, 0.3, 0.7, 1.0], alpha0=[0.05, 0.5, 1.0], size_ratio=[0.05, 0.7, 4.0, 20.0],
+            mass_ratio=[0.01, 0.3, 5.0, 100.0], phi=[0.0, 0.25, 0.5], lam=[0.0, 1.0, 10.0],
+            gstar=[0.0, -1.0, -math.inf])
+grid = np.array(list(itertools.product(*axes.values())), dtype=np.float32)
+p = jg.Params(**{k: jnp.asarray(grid[:, i]) for i, k in enumerate(axes)})
+c = jax.jit(jax.vmap(jg.coefficients))(p)
+bad = {k: int((~np.isfinite(np.asarray(v))).sum()) for k, v in c.items() if v.dtype != jnp.float32
+       or (~np.isfinite(np.asarray(v))).any()}
+print(bad)
+sys.exit(1 if bad else 0)
+"""
+
+
+def test_float32_whole_domain_is_finite():
+    out = subprocess.run(
+        [sys.executable, "-c", FLOAT32_DOMAIN],
+        capture_output=True,
+        text=True,
+        env={"JAX_ENABLE_X64": "0", "PATH": ""},
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
