@@ -51,19 +51,12 @@ def _add_params(parser, ratios=True, gas_state=True):
         )
 
 
-def _params(args):
+def _params(args, **fixed):
+    """The Params of the command-line options; ``fixed`` overrides (e.g. swept ratios)."""
     from .params import Params
 
-    ratios = {k: getattr(args, k) for k in ("size_ratio", "mass_ratio")}
-    ratios = {k: v for k, v in ratios.items() if isinstance(v, float)}
-    return Params(
-        alpha=args.alpha,
-        alpha0=args.alpha if args.alpha0 is None else args.alpha0,
-        **ratios,
-        phi=args.phi,
-        lam=args.lam,
-        gstar=args.gstar,
-    )
+    fields = ("alpha", "alpha0", "size_ratio", "mass_ratio", "phi", "lam", "gstar")
+    return Params(**{**{f: getattr(args, f) for f in fields}, **fixed})
 
 
 def _coefficients(args):
@@ -117,7 +110,7 @@ def _phase_diagram(args):
         check(name, np.asarray(getattr(args, name)[:2]))
     space = np.geomspace if args.log else np.linspace
     w, m = space(*args.size_ratio), space(*args.mass_ratio)
-    p = _params(args)
+    p = _params(args, size_ratio=1.0, mass_ratio=1.0)  # both swept below
     diagram = phase_diagram(p, w, m, log=args.log)
     folder = os.path.dirname(args.out)
     if folder:

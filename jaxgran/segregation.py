@@ -22,7 +22,7 @@ def thermal_diffusion_factor(p: Params, gamma0=None, dgamma0=None):
     returns the finite limit Λ/|g*| = −sign(g*)(D0* + D*)/(ξ D0*), which has the sign of Λ
     (so Λ = 0 reduces to D0* + D* = 0). The paper's convention is g* < 0 (Eq. 6.2).
     """
-    g = tracer.gamma0(p) if gamma0 is None else gamma0
+    g = tracer.given_or_root(p, gamma0)
     d0, d, dt = transport.D0(p, g), transport.D(p, g), transport.DT(p, g, dgamma0)
     xi = gas.dp_dn(p.alpha, p.phi)
     gstar = jnp.asarray(p.gstar, jnp.result_type(d0))

@@ -100,17 +100,23 @@ def gamma0(p: Params):
     return p.mass_ratio / theta(p)
 
 
+def given_or_root(p: Params, value=None):
+    """``value`` (a precomputed γ0) if given, else the HSS root :func:`gamma0`: the optional
+    ``gamma0`` argument that lets one caller solve ζ0* = 0 once for several quantities."""
+    return gamma0(p) if value is None else value
+
+
 @checked
 def delta0_dzeta0(p: Params, gamma0=None):
     """Δ0* ∂ζ0*/∂Δ0* at fixed γ0 (= Δ̃*(∂ζ0*/∂Δ̃*)_γ0 of Eq. a17), by autodiff."""
-    g = _gamma0(p) if gamma0 is None else gamma0
+    g = given_or_root(p, gamma0)
     return log_derivative(lambda d0: zeta0_star(p, g, d0), delta0_star(p))
 
 
 @checked
 def dzeta0_dgamma0(p: Params, gamma0=None):
     """(∂ζ0*/∂γ0) at fixed Δ̃* in the HSS, by autodiff of Eq. (2.6.2)."""
-    g = _gamma0(p) if gamma0 is None else gamma0
+    g = given_or_root(p, gamma0)
     return derivative(lambda x: zeta0_star(p, x), g)
 
 
@@ -129,7 +135,7 @@ def dgamma0(p: Params, gamma0=None):
     gap between the two relaxation rates, so it diverges where they cross (a tracer whose
     temperature relaxes as slowly as the gas's; see :func:`jaxgran.transport.relaxation_gaps`).
     """
-    g = _gamma0(p) if gamma0 is None else gamma0
+    g = given_or_root(p, gamma0)
     ds = gas.delta_star(p.alpha)
 
     def relaxation(log_t, g0):
@@ -142,9 +148,6 @@ def dgamma0(p: Params, gamma0=None):
     (j00, j10) = jax.jvp(relaxation, (zero, g), (one, zero))[1]
     j11 = jax.jvp(relaxation, (zero, g), (zero, one))[1][1]
     return -2.0 * j10 / (j00 - j11)
-
-
-_gamma0 = gamma0
 
 
 @checked

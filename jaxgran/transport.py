@@ -30,17 +30,13 @@ __all__ = [
 SQRT_PI = math.sqrt(math.pi)
 
 
-def _g(p, gamma0):
-    return tracer.gamma0(p) if gamma0 is None else gamma0
-
-
 @checked
 def nu_D(p: Params, gamma0=None):
     """Eq. (4.7): reduced tracer momentum-relaxation frequency (d = 2 prefactor √π),
 
     ν_D* = 2π^{(d-1)/2}/(dΓ(d/2)) χ0 (σ̄/σ)^{d-1} M [√((1+θ)/θ)(1+α0) + √π Δ0*].
     """
-    th = p.mass_ratio / _g(p, gamma0)
+    th = p.mass_ratio / tracer.given_or_root(p, gamma0)
     return (
         SQRT_PI
         * tracer.chi0(p.phi, p.size_ratio)
@@ -57,7 +53,7 @@ def X0(p: Params, gamma0=None, dgamma0=None):
     X0* = γ0 − ½Δ̃*∂γ0/∂Δ̃* − μ (p* − ½Δ*∂p*/∂Δ*)
           + 2^d (σ̄/σ)^d φ χ0 M0 [(1+α0)/2 + Δ0*/√π √(θ/(1+θ))].
     """
-    g = _g(p, gamma0)
+    g = tracer.given_or_root(p, gamma0)
     dg = tracer.dgamma0(p, g) if dgamma0 is None else dgamma0
     th = p.mass_ratio / g
     collisional = (
@@ -78,7 +74,7 @@ def Y0(p: Params, gamma0=None):
     Y0* = −μ (p* + φ ∂p*/∂φ) + φ M0 (∂(μ0/T)/∂φ)_T (1+θ)/θ
           × [(1+α0)/2 + 2Δ0*/√π √(θ/(1+θ))].
     """
-    th = p.mass_ratio / _g(p, gamma0)
+    th = p.mass_ratio / tracer.given_or_root(p, gamma0)
     chem = (
         p.phi
         * p.M0
@@ -98,21 +94,21 @@ def D0(p: Params, gamma0=None):
 
     (ν_D* of Eq. 4.7 already holds χ0: the "γ0/(χ0 ν_D*)" of Eq. 4.22 is a misprint.)
     """
-    g = _g(p, gamma0)
+    g = tracer.given_or_root(p, gamma0)
     return g / nu_D(p, g)
 
 
 @checked
 def DT(p: Params, gamma0=None, dgamma0=None):
     """Eq. (4.5), reduced thermal diffusion coefficient D_T* = X0*/(ν_D* + ½Δ*∂ζ*/∂Δ*)."""
-    g = _g(p, gamma0)
+    g = tracer.given_or_root(p, gamma0)
     return X0(p, g, dgamma0) / (nu_D(p, g) + 0.5 * gas.delta_dzeta(p.alpha, p.phi))
 
 
 @checked
 def D(p: Params, gamma0=None):
     """Eq. (4.6), reduced mutual diffusion coefficient D* = Y0*/ν_D*."""
-    g = _g(p, gamma0)
+    g = tracer.given_or_root(p, gamma0)
     return Y0(p, g) / nu_D(p, g)
 
 
@@ -127,7 +123,7 @@ def relaxation_gaps(p: Params, gamma0=None):
     D_T*, Δ̃*∂γ0/∂Δ̃* and Λ have poles where one of them vanishes (heavy tracers at strong
     inelasticity). Returns the pair as a tuple.
     """
-    g = _g(p, gamma0)
+    g = tracer.given_or_root(p, gamma0)
     half_dz = 0.5 * gas.delta_dzeta(p.alpha, p.phi)
     return nu_D(p, g) + half_dz, half_dz + g * tracer.dzeta0_dgamma0(p, g)
 
@@ -152,7 +148,7 @@ def dilute_limit(p: Params, gamma0=None, dgamma0=None):
     all at φ = 0 whatever ``p.phi`` (γ0 does not depend on φ). Returns (D̃*, D̃p*, D̃T*).
     """
     p0 = p.replace(phi=0.0 * jnp.asarray(p.phi))
-    g = _g(p0, gamma0)
+    g = tracer.given_or_root(p0, gamma0)
     dg = tracer.dgamma0(p0, g) if dgamma0 is None else dgamma0
     nu = nu_D(p0, g)
     dz = gas.delta_dzeta(p.alpha, p0.phi)
