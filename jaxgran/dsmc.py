@@ -35,9 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import pickle
-import sys
 import time
 from dataclasses import dataclass
 
@@ -46,7 +43,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import gas, tracer
+from ._simulation import (
+    LagGrid,
+    default_groups,
+    drive,
+    fit_D0,
+    kinetic_moments,
+    log_lags,
+    msd_empty,
+    msd_record,
+)
 from .checks import check_params, require
+from .collisions import collide_gas, collide_tracer
 from .params import Params
 from .transport import D0 as D0_theory
 
@@ -56,28 +64,16 @@ SQRT_2PI = math.sqrt(2.0 * math.pi)
 
 
 @dataclass(frozen=True)
-class Config:
-    """Static sizes of a simulation (hashable: part of the compiled program)."""
+class Config(LagGrid):
+    """Static sizes of a simulation (hashable: part of the compiled program); the lag grid is
+    in time steps."""
 
     particles: int = 4000
     tracers: int = 400
     capacity_gg: int = 1024
     capacity_tg: int = 128
-    lags: tuple = (1,)
-    origin_every: int = 50
-    groups: int = 8
     kick: bool = False
     steps_per_collision: int = 50
-
-    @property
-    def origins(self):
-        return max(self.lags) // self.origin_every + 2
-
-    @property
-    def max_matches(self):
-        """The most time origins whose age is on the lag grid at any one step."""
-        lags, e = set(self.lags), self.origin_every
-        return max(sum((r + m * e) in lags for m in range(self.origins)) for r in range(e))
 
 
 @jax.tree_util.register_dataclass
@@ -152,8 +148,8 @@ def make_config(
         raise ValueError(f"particles must be >= 2, got {particles}")
     if tracers < 1:
         raise ValueError(f"tracers must be >= 1, got {tracers}")
-    if groups is None:  # tracer groups for the error bar: the largest of 8, 4, 2, 1 dividing N0
-        groups = next(g for g in (8, 4, 2, 1) if tracers % g == 0)
+    if groups is None:
+        groups = default_groups(tracers)
     if tracers % groups:
         raise ValueError(f"tracers must be a multiple of groups={groups}, got {tracers}")
     if kick and tracers != 1:
@@ -174,9 +170,7 @@ def make_config(
     e_tg = 2 * tracers * np.max(sigma_bar * chi_ratio * w0) / (steps_per_collision * SQRT_2PI)
     if max_lag is None:
         max_lag = 100 * steps_per_collision
-    if lags is None:
-        lags = np.unique(np.round(np.geomspace(1, max_lag, 60)).astype(int))
-    lags = tuple(int(x) for x in lags)
+    lags = log_lags(max_lag) if lags is None else tuple(int(x) for x in lags)
     if origin_every is None:
         origin_every = max(1, steps_per_collision)
     return Config(
@@ -251,13 +245,13 @@ def init(p: Params, config: Config, key) -> State:
 
 def _fresh_observables(s: State, config: Config) -> State:
     """Zero the running sums (used after equilibration): observables restart at this step."""
-    L, K = len(config.lags), config.origins
+    origin_r, origin_step, msd_sum, msd_count = msd_empty(config, config.tracers)
     return dataclasses.replace(
         s,
-        origin_r=jnp.zeros((K, config.tracers, 2)),
-        origin_step=jnp.full((K,), -1, jnp.int32),
-        msd_sum=jnp.zeros((config.groups, L)),
-        msd_count=jnp.zeros((L,)),
+        origin_r=origin_r,
+        origin_step=origin_step,
+        msd_sum=msd_sum,
+        msd_count=msd_count,
         samples=jnp.zeros(()),
         T_sum=jnp.zeros(()),
         T0_sum=jnp.zeros(()),
@@ -288,20 +282,6 @@ def _unit_vector(g, speed, x):
     perp = jnp.stack([-gh[..., 1], gh[..., 0]], axis=-1)
     x = jnp.clip(x, -1.0, 1.0)[..., None]
     return jnp.sqrt(1.0 - x**2) * gh + x * perp
-
-
-def collide_gas(v1, v2, sigma, alpha, delta):
-    """Eqs. (1.1)–(1.2): gas–gas collision with unit vector σ̂ (σ̂·g12 > 0)."""
-    s = jnp.sum(sigma * (v1 - v2), axis=-1, keepdims=True)
-    dv = (0.5 * (1.0 + alpha) * s + delta) * sigma
-    return v1 - dv, v2 + dv
-
-
-def collide_tracer(v1, v2, sigma, alpha0, delta0, M, M0):
-    """Eqs. (2.2.1bis)–(2.2.2bis): tracer (1) – gas (2) collision."""
-    s = jnp.sum(sigma * (v1 - v2), axis=-1, keepdims=True)
-    j = (1.0 + alpha0) * s + 2.0 * delta0
-    return v1 - M * j * sigma, v2 + M0 * j * sigma
 
 
 def _collide_all(s: State, config: Config, key):
@@ -382,29 +362,11 @@ def step(s: State, config: Config) -> State:
 
 
 def _observe(s: State, config: Config) -> State:
-    lags = jnp.asarray(config.lags)
-    k = s.step
-    # new time origin every origin_every steps (ring buffer)
-    slot = (k // config.origin_every) % config.origins
-    new_origin = k % config.origin_every == 0
-    origin_r = s.origin_r.at[slot].set(jnp.where(new_origin, s.rt, s.origin_r[slot]))
-    origin_step = s.origin_step.at[slot].set(jnp.where(new_origin, k, s.origin_step[slot]))
-    lag = k - origin_step  # (K,)
-    idx = jnp.clip(jnp.searchsorted(lags, lag), 0, lags.size - 1)
-    match = (origin_step >= 0) & (lags[idx] == lag) & (lag > 0)
-    # only the (few) origins whose age is on the lag grid: a static number of them
-    K = config.origins
-    sel = jnp.nonzero(match, size=config.max_matches, fill_value=K)[0]
-    ok = sel < K
-    sel = jnp.minimum(sel, K - 1)
-    d2 = jnp.sum((s.rt[None] - origin_r[sel]) ** 2, axis=-1)  # (S, N0)
-    per_group = d2.reshape(sel.size, config.groups, -1).sum(-1)  # (S, G)
-    msd_sum = s.msd_sum.at[:, idx[sel]].add(jnp.where(ok[None, :], per_group.T, 0.0))
-    msd_count = s.msd_count.at[idx[sel]].add(ok.astype(s.msd_count.dtype))
-    v2 = jnp.sum(s.v**2, axis=-1)
-    T = 0.5 * jnp.mean(v2)
-    T0 = 0.5 * s.model.mass_ratio * jnp.mean(jnp.sum(s.vt**2, axis=-1))
-    a2 = jnp.mean(v2**2) / (2.0 * jnp.mean(v2) ** 2) - 1.0  # d = 2: <v^4>/<v^2>^2 = 2(1 + a2)
+    origin_r, origin_step, msd_sum, msd_count = msd_record(
+        (s.origin_r, s.origin_step, s.msd_sum, s.msd_count), s.step, s.rt, config
+    )
+    T, a2 = kinetic_moments(s.v)
+    T0, _ = kinetic_moments(s.vt, s.model.mass_ratio)
     return dataclasses.replace(
         s,
         origin_r=origin_r,
@@ -430,47 +392,40 @@ _fresh_jit = jax.jit(jax.vmap(jax.vmap(_fresh_observables, (0, None)), (0, None)
 
 def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     """Observables of one replica (or of a state with leading batch axes, reduced over
-    them): the MSD curve, and D0* from a straight-line fit of MSD(t) on the window
-    t ∈ [fit_from·t_max, t_max] (Eq. 5.2b, D_tracer = slope/2d), reduced like the theory:
-    D0* = (m0²ν/ρT) D0 with D0 = ρ D_tracer/m0 (Eq. 5.2) and ν = nσ√(2T/m), i.e.
-    D0* = μ n σ √(2T) D_tracer/T. The error bar is the standard error over tracer groups
-    (and replicas)."""
+    them): the MSD curve, and D0* from its long-time slope (see :func:`_simulation.fit_D0`:
+    Eqs. 5.2, 5.2b, reduced like the theory); the error bar is the standard error over
+    tracer groups (and replicas)."""
     s = jax.device_get(s)
-    dt = float(np.ravel(s.model.dt)[0])
-    lags = np.asarray(config.lags) * dt
-    count = np.asarray(s.msd_count).reshape(-1, len(config.lags))
-    groups_sum = np.asarray(s.msd_sum).reshape(-1, config.groups, len(config.lags))
-    per_group = groups_sum / np.maximum(count[:, None, :], 1) / (config.tracers / config.groups)
-    per_group = per_group.reshape(-1, len(config.lags))  # (replicas*groups, L)
-    valid = count.min(axis=0) > 0
-    window = valid & (lags >= fit_from * lags[valid].max())
-    slopes = np.polyfit(lags[window], per_group[:, window].T, 1)[0]
-    samples = np.asarray(s.samples).reshape(-1)
-    T = float(np.sum(np.asarray(s.T_sum)) / np.sum(samples))
-    T0 = float(np.sum(np.asarray(s.T0_sum)) / np.sum(samples))
-    mu = float(np.ravel(s.model.mass_ratio)[0])
-    n = float(np.ravel(s.model.n_sigma2)[0])
-    reduce = mu * n * math.sqrt(2 * T) / T / 4.0  # slope/(2d) then the reduction
-    d0 = slopes * reduce
-    delta = float(np.ravel(s.model.delta)[0])
-    coll = int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg))
-    return dict(
-        D0=float(np.mean(d0)),
-        D0_err=float(np.std(d0, ddof=1) / math.sqrt(d0.size)) if d0.size > 1 else float("nan"),
+    samples = np.sum(s.samples)
+    T = float(np.sum(s.T_sum) / samples)
+    D0, D0_err, lags, msd = fit_D0(
+        np.asarray(config.lags) * float(np.ravel(s.model.dt)[0]),
+        s.msd_sum,
+        s.msd_count,
+        config,
+        config.tracers,
         T=T,
-        gamma0=T0 / T,
-        delta_star=delta / math.sqrt(2 * T),
-        a2=float(np.sum(np.asarray(s.a2_sum)) / np.sum(samples)),
-        collisions=coll,
+        mass_ratio=float(np.ravel(s.model.mass_ratio)[0]),
+        n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
+        fit_from=fit_from,
+    )
+    return dict(
+        D0=D0,
+        D0_err=D0_err,
+        T=T,
+        gamma0=float(np.sum(s.T0_sum) / samples) / T,
+        delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
+        a2=float(np.sum(s.a2_sum) / samples),
+        collisions=int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
         collisions_gg=int(np.sum(s.collisions_gg)),
         collisions_tg=int(np.sum(s.collisions_tg)),
         collision_frequency=2.0
         * float(np.sum(s.collisions_gg))
-        / (config.particles * float(np.sum(np.asarray(s.time)))),
+        / (config.particles * float(np.sum(s.time))),
         violations=int(np.sum(s.violations)),
         time=float(np.ravel(s.time)[0]),
-        lags=lags[valid],
-        msd=per_group.mean(axis=0)[valid],
+        lags=lags,
+        msd=msd,
     )
 
 
@@ -522,46 +477,29 @@ def run(
         lags=lags,
     )
     n_equil = int(round(equilibration * spc))
-    n_total = n_equil + int(round(collision_times * spc))
-    chunk = max(1, int(round(chunk_collisions * spc)))
     t0 = time.perf_counter()
-    if resume is not None:
-        with open(resume, "rb") as fh:
-            saved = pickle.load(fh)
-        state, done = jax.tree_util.tree_map(jnp.asarray, saved["state"]), saved["done"]
-    else:
-        keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
-        keys = keys.reshape(n_points, replicas, -1)
-        pj = jax.tree_util.tree_map(jnp.asarray, points)
-        state = jax.jit(jax.vmap(jax.vmap(lambda q, k: init(q, config, k), (None, 0))))(pj, keys)
-        done = 0
-    processed = 0  # collisions of the equilibration (the counters restart after it)
-    try:
-        while done < n_total:
-            n = min(chunk, (n_equil - done) if done < n_equil else n_total - done)
-            state = _advance_jit(state, config, n)
-            done += n
-            if done == n_equil:
-                processed += int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
-                state = _fresh_jit(state, config)
-            if checkpoint is not None:
-                _save(checkpoint, state, done)
-            if progress:
-                rate = float(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
-                sys.stderr.write(
-                    f"\rdsmc: {done}/{n_total} steps ({100 * done / n_total:.0f}%), "
-                    f"{time.perf_counter() - t0:.1f} s, {rate:,.0f} collisions since equilibration"
-                )
-    except KeyboardInterrupt:
-        if checkpoint is not None:
-            _save(checkpoint, state, done)
-            sys.stderr.write(f"\ninterrupted: state saved to {checkpoint} (use resume=)\n")
-        raise
-    jax.block_until_ready(state.v)
-    wall = time.perf_counter() - t0
-    if progress:
-        sys.stderr.write("\n")
-    processed += int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
+    keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
+    keys = keys.reshape(n_points, replicas, -1)
+    pj = jax.tree_util.tree_map(jnp.asarray, points)
+    state = (
+        None
+        if resume is not None
+        else jax.jit(jax.vmap(jax.vmap(lambda q, k: init(q, config, k), (None, 0))))(pj, keys)
+    )
+    state, wall, processed = drive(
+        state,
+        lambda s, n: _advance_jit(s, config, n),
+        lambda s: _fresh_jit(s, config),
+        n_equil=n_equil,
+        n_total=n_equil + int(round(collision_times * spc)),
+        chunk=max(1, int(round(chunk_collisions * spc))),
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=progress,
+        collisions=lambda s: int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
+        label="dsmc (steps)",
+        t0=t0,
+    )
     results = []
     for i in range(n_points):
         si = jax.tree_util.tree_map(lambda x, i=i: x[i], state)
@@ -574,10 +512,3 @@ def run(
         )
         results.append(r)
     return results, state, config
-
-
-def _save(path, state, done):
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as fh:
-        pickle.dump(dict(state=jax.device_get(state), done=done), fh)
-    os.replace(tmp, path)

@@ -1,0 +1,168 @@
+"""What the DSMC and the MD share: the tracer MSD on a lag grid (a ring of time origins), the
+D0* fit and reduction, and the chunked driver with progress, checkpoint and resume."""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import sys
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LagGrid:
+    """Observation ticks: a new time origin every ``origin_every`` ticks, the MSD kept at the
+    ages ``lags`` (in ticks), for ``groups`` groups of tracers."""
+
+    lags: tuple = (1,)
+    origin_every: int = 50
+    groups: int = 8
+
+    @property
+    def origins(self):
+        return max(self.lags) // self.origin_every + 2
+
+    @property
+    def max_matches(self):
+        """The most time origins whose age is on the lag grid at any one tick."""
+        lags, e = set(self.lags), self.origin_every
+        return max(sum((r + m * e) in lags for m in range(self.origins)) for r in range(e))
+
+
+def log_lags(max_lag, n=60):
+    """About ``n`` distinct integer lags, log-spaced from 1 to ``max_lag``."""
+    return tuple(int(x) for x in np.unique(np.round(np.geomspace(1, max(max_lag, 1), n))))
+
+
+def default_groups(tracers):
+    """Tracer groups for the error bar: the largest of 8, 4, 2, 1 dividing ``tracers``."""
+    return next(g for g in (8, 4, 2, 1) if tracers % g == 0)
+
+
+def msd_empty(grid: LagGrid, tracers, dtype=None):
+    """(origin_r, origin_step, msd_sum, msd_count) with no origin recorded yet."""
+    K, L = grid.origins, len(grid.lags)
+    return (
+        jnp.zeros((K, tracers, 2), dtype),
+        jnp.full((K,), -1, jnp.int32),
+        jnp.zeros((grid.groups, L), dtype),
+        jnp.zeros((L,), dtype),
+    )
+
+
+def msd_record(msd, k, r, grid: LagGrid):
+    """Record the unwrapped tracer positions ``r`` (N0, 2) at tick ``k``: a new origin every
+    ``origin_every`` ticks (ring buffer), and |r(k) − r(k − lag)|² summed per tracer group for
+    the (static number of) origins whose age is on the lag grid."""
+    origin_r, origin_step, msd_sum, msd_count = msd
+    lags = jnp.asarray(grid.lags)
+    slot = (k // grid.origin_every) % grid.origins
+    new_origin = k % grid.origin_every == 0
+    origin_r = origin_r.at[slot].set(jnp.where(new_origin, r, origin_r[slot]))
+    origin_step = origin_step.at[slot].set(jnp.where(new_origin, k, origin_step[slot]))
+    lag = k - origin_step  # (K,)
+    idx = jnp.clip(jnp.searchsorted(lags, lag), 0, lags.size - 1)
+    match = (origin_step >= 0) & (lags[idx] == lag) & (lag > 0)
+    K = grid.origins
+    sel = jnp.nonzero(match, size=grid.max_matches, fill_value=K)[0]
+    ok = sel < K
+    sel = jnp.minimum(sel, K - 1)
+    d2 = jnp.sum((r[None] - origin_r[sel]) ** 2, axis=-1)  # (S, N0)
+    per_group = d2.reshape(sel.size, grid.groups, -1).sum(-1)  # (S, G)
+    msd_sum = msd_sum.at[:, idx[sel]].add(jnp.where(ok[None, :], per_group.T, 0.0))
+    msd_count = msd_count.at[idx[sel]].add(ok.astype(msd_count.dtype))
+    return origin_r, origin_step, msd_sum, msd_count
+
+
+def kinetic_moments(v, mass=1.0):
+    """Temperature T = m⟨v²⟩/2 and kurtosis a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) of velocities ``v``."""
+    v2 = jnp.sum(v**2, axis=-1)
+    return 0.5 * mass * jnp.mean(v2), jnp.mean(v2**2) / (2.0 * jnp.mean(v2) ** 2) - 1.0
+
+
+def fit_D0(
+    lag_times, msd_sum, msd_count, grid: LagGrid, tracers, *, T, mass_ratio, n_sigma2, fit_from=0.2
+):
+    """MSD curves per tracer group (summed over leading replica axes) and D0* from a straight-line
+    fit of MSD(t) on t ∈ [fit_from·t_max, t_max] (Eq. 5.2b: D_tracer = slope/2d), reduced like
+    the theory: D0* = (m0²ν/ρT) D0 with D0 = ρ D_tracer/m0 (Eq. 5.2), ν = nσ√(2T/m), i.e.
+    D0* = μ n σ √(2T) D_tracer/T (m = σ = 1). Returns (D0*, its standard error over groups and
+    replicas, lag times, mean MSD)."""
+    L = len(grid.lags)
+    count = np.asarray(msd_count).reshape(-1, L)
+    per_group = np.asarray(msd_sum).reshape(-1, grid.groups, L)
+    per_group = per_group / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
+    per_group = per_group.reshape(-1, L)  # (replicas*groups, L)
+    valid = count.min(axis=0) > 0
+    window = valid & (lag_times >= fit_from * lag_times[valid].max())
+    slopes = np.polyfit(lag_times[window], per_group[:, window].T, 1)[0]
+    d0 = slopes * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T / 4.0)
+    err = float(np.std(d0, ddof=1) / math.sqrt(d0.size)) if d0.size > 1 else float("nan")
+    return float(np.mean(d0)), err, lag_times[valid], per_group.mean(axis=0)[valid]
+
+
+def drive(
+    state,
+    advance,
+    fresh,
+    *,
+    n_equil,
+    n_total,
+    chunk,
+    checkpoint,
+    resume,
+    progress,
+    collisions,
+    label,
+    t0=None,
+):
+    """Advance ``state`` by ``advance(state, n)`` in chunks of ``chunk`` ticks up to ``n_total``,
+    calling ``fresh`` once the first ``n_equil`` ticks are done; save ``checkpoint`` after every
+    chunk (and on KeyboardInterrupt); start from ``resume`` if given. Returns (state, wall
+    seconds, collisions processed including the equilibration's)."""
+    t0 = time.perf_counter() if t0 is None else t0
+    done = 0
+    if resume is not None:
+        with open(resume, "rb") as fh:
+            saved = pickle.load(fh)
+        state, done = jax.tree_util.tree_map(jnp.asarray, saved["state"]), saved["done"]
+    processed = 0
+    try:
+        while done < n_total:
+            n = min(chunk, (n_equil - done) if done < n_equil else n_total - done)
+            state = advance(state, n)
+            done += n
+            if done == n_equil:
+                processed += collisions(state)
+                state = fresh(state)
+            if checkpoint is not None:
+                _save(checkpoint, state, done)
+            if progress:
+                sys.stderr.write(
+                    f"\r{label}: {done}/{n_total} ({100 * done / n_total:.0f}%), "
+                    f"{time.perf_counter() - t0:.1f} s, {collisions(state):,.0f} collisions "
+                    "since equilibration"
+                )
+    except KeyboardInterrupt:
+        if checkpoint is not None:
+            _save(checkpoint, state, done)
+            sys.stderr.write(f"\ninterrupted: state saved to {checkpoint} (use resume=)\n")
+        raise
+    jax.block_until_ready(state)
+    wall = time.perf_counter() - t0
+    if progress:
+        sys.stderr.write("\n")
+    return state, wall, processed + collisions(state)
+
+
+def _save(path, state, done):
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as fh:
+        pickle.dump(dict(state=jax.device_get(state), done=done), fh)
+    os.replace(tmp, path)
