@@ -1,0 +1,768 @@
+"""Event-driven molecular dynamics of Δ-model hard disks (Sec. 6).
+
+N gas disks (σ = m = 1) and N0 tracers (σ0 = ω, m0 = μ) in a periodic square box of side
+L = √(N/n) (n σ² the gas density), moving freely between collisions. Units and energy scale as
+in the DSMC: Δ = Δ*(α) of Eq. (1.17), so the predicted HSS temperature is T = 1/2 (v0 = 1),
+and Δ0 = λΔ. Gas pairs collide by Eqs. (1.1)–(1.2), tracer–gas pairs by
+Eqs. (2.2.1bis)–(2.2.2bis) (the gas partner recoils: this is the real dynamics), and two tracers
+by Eqs. (1.1)–(1.2) with α0, Δ0 (rare for N0 ≪ N; not in the theory).
+
+Exactly event-driven, on fixed-size arrays. Every particle keeps its position at its own
+last event time (a "delayed state"), its velocity, a collision counter and its one earliest
+predicted event: a collision with a partner (with the partner's counter at prediction time,
+so an event made stale by a later collision of the partner is recognised when it comes up)
+or the crossing of a wall of its cell. Cells have side a ≥ the largest contact distance, so
+a particle can only meet the particles of the 3 × 3 cells around its own: a prediction looks
+at 9 × ``capacity`` slots whatever N is. The earliest event is found with a two-level
+minimum (blocks of ``block`` particles: O(√N) work, no sequential tree walk). Each event
+advances the one or two particles involved to its time, applies the rule, and re-predicts
+only them. An approaching pair found overlapping by round-off collides at once, so no
+overlap can grow; a cell can overflow only beyond ``capacity`` (counted in ``overflow``,
+then ``run`` raises).
+
+Replicas (and parameter points) run in lockstep: one ``vmap``-ped event per replica per
+iteration of a ``lax.while_loop`` whose condition is unbatched (replicas already past the
+sampling time do a no-op event), so the loop never copies whole states. Every
+1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
+(the same lag grid and time origins as the DSMC), with the gas and tracer temperatures, the
+kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import gas, tracer
+from ._simulation import (
+    LagGrid,
+    default_groups,
+    drive,
+    fit_D0,
+    kinetic_moments,
+    log_lags,
+    msd_empty,
+    msd_record,
+)
+from .checks import check_params, require
+from .collisions import collide_tracer
+from .params import Params
+from .transport import D0 as D0_theory
+
+__all__ = [
+    "Config",
+    "Model",
+    "State",
+    "advance",
+    "from_positions",
+    "init",
+    "make_config",
+    "measure",
+    "min_gap",
+    "model",
+    "run",
+    "step",
+]
+
+SQRT_2PI = math.sqrt(2.0 * math.pi)
+COLLISION, CROSS_X, CROSS_Y = 0, 1, 2
+_DX = np.array([-1, 0, 1] * 3)
+_DY = np.repeat([-1, 0, 1], 3)
+
+
+@dataclass(frozen=True)
+class Config(LagGrid):
+    """Static sizes (hashable: part of the compiled program); the lag grid is in samples."""
+
+    particles: int = 4000  # gas disks N
+    tracers: int = 40
+    grid: int = 3  # cells per side
+    capacity: int = 8  # slots per cell
+    block: int = 64
+    samples_per_collision: int = 10
+    max_events: int = 10**7  # per sampling interval: a guard against a stuck loop
+
+    @property
+    def total(self):
+        return self.particles + self.tracers
+
+    @property
+    def blocks(self):
+        return -(-self.total // self.block)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Model:
+    """Per-parameter-point constants (pytree leaves, so ``vmap`` maps over points)."""
+
+    mass_ratio: jax.Array
+    delta: jax.Array
+    box: jax.Array  # L
+    cell: jax.Array  # a = L/grid
+    n_sigma2: jax.Array
+    tau: jax.Array  # mean free time at T = 1/2
+    contact: jax.Array  # (3,) contact distances of gas-gas, tracer-gas, tracer-tracer pairs
+    alpha_pair: jax.Array  # (3,)
+    delta_pair: jax.Array  # (3,)
+    dt_sample: jax.Array  # tau / samples_per_collision
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class State:
+    """The simulation state (a pytree) of one replica."""
+
+    model: Model
+    r: jax.Array  # (P, 2) positions at the particles' own times t_ref, in the box
+    v: jax.Array  # (P, 2)
+    t_ref: jax.Array  # (P,)
+    image: jax.Array  # (P, 2) box crossings: unwrapped position = r + L image
+    cell: jax.Array  # (P,)
+    slot: jax.Array  # (P,) slot in the cell's member list
+    count: jax.Array  # (P,) collisions suffered
+    members: jax.Array  # (grid², capacity) particle ids, -1 empty
+    ev_time: jax.Array  # (blocks*block,) earliest predicted event (inf: none, padding)
+    ev_kind: jax.Array  # (P,) COLLISION, CROSS_X or CROSS_Y
+    ev_partner: jax.Array  # (P,)
+    ev_count: jax.Array  # (P,) partner's counter when predicted
+    block_min: jax.Array  # (blocks,)
+    block_arg: jax.Array  # (blocks,)
+    clock: jax.Array  # time since the last synchronisation
+    time: jax.Array  # observed time (synchronised chunks since the observables restarted)
+    tick: jax.Array  # samples taken
+    collisions_gg: jax.Array
+    collisions_tg: jax.Array
+    collisions_tt: jax.Array
+    crossings: jax.Array
+    stale: jax.Array
+    overflow: jax.Array
+    stalls: jax.Array
+    virial: jax.Array  # Σ r_ij·Δp_i over collisions
+    origin_r: jax.Array
+    origin_step: jax.Array
+    msd_sum: jax.Array
+    msd_count: jax.Array
+    samples: jax.Array
+    T_sum: jax.Array
+    T0_sum: jax.Array
+    Tmix_sum: jax.Array
+    a2_sum: jax.Array
+
+
+def _contacts(size_ratio, tracers):
+    """The largest and the smallest contact distance among the pair kinds present."""
+    w = np.asarray(size_ratio, float)
+    pairs = [np.ones_like(w), 0.5 * (1.0 + w)] + ([w] if tracers > 1 else [])
+    return float(np.max(pairs)), float(np.min(pairs))
+
+
+def make_config(
+    p: Params,
+    *,
+    particles=4000,
+    tracers=40,
+    lags=None,
+    max_lag=None,
+    origin_every=None,
+    groups=None,
+    samples_per_collision=10,
+    occupancy=1.0,
+    capacity=None,
+) -> Config:
+    """A :class:`Config` able to run every parameter point of ``p`` (fields may be arrays of
+    points). Cells: the most per side with side a ≥ max(largest contact distance,
+    √(occupancy/n)); ``capacity`` slots per cell (default: the fewer of the hard-core bound
+    ⌈√2 a/σ_min⌉² and mean + 8√mean + 4)."""
+    p = check_params(p)
+    require(p.phi, lambda x, xp: x > 0, "the MD needs a density n sigma^2 > 0 (phi > 0)")
+    if particles < 2:
+        raise ValueError(f"particles must be >= 2, got {particles}")
+    if tracers < 1:
+        raise ValueError(f"tracers must be >= 1, got {tracers}")
+    if samples_per_collision < 1:
+        raise ValueError(f"samples_per_collision must be >= 1, got {samples_per_collision}")
+    groups = default_groups(tracers) if groups is None else groups
+    if tracers % groups:
+        raise ValueError(f"tracers must be a multiple of groups={groups}, got {tracers}")
+    n = np.asarray(gas.reduced_density(p.phi), float)
+    box = np.sqrt(particles / n)
+    smax, smin = _contacts(p.size_ratio, tracers)
+    total = particles + tracers
+    side = math.ceil(math.sqrt(total))
+    if np.any(box / side < smax):
+        n_max = particles / (side * smax) ** 2
+        raise ValueError(
+            f"density too high: {total} disks of contact distance up to {smax:g} do not fit "
+            f"the starting square lattice of the box; n sigma^2 must be <= {n_max:.4g} here, "
+            f"got {float(np.max(n)):.4g}"
+        )
+    grid = int(np.min(np.floor(box / np.maximum(smax, np.sqrt(occupancy / n)))))
+    if grid < 3:
+        raise ValueError(
+            f"box too small for a cell list: side L = {float(np.min(box)):.4g} must hold 3 "
+            f"cells of side >= {smax:g}; use more particles"
+        )
+    a = float(np.max(box)) / grid
+    mean = total / grid**2
+    hard = math.ceil(math.sqrt(2.0) * a / smin * (1 + 1e-9)) ** 2
+    if capacity is None:
+        capacity = int(min(hard, math.ceil(mean + 8.0 * math.sqrt(mean) + 4.0)))
+    if max_lag is None:
+        max_lag = 100 * samples_per_collision
+    return Config(
+        lags=log_lags(max_lag) if lags is None else tuple(int(x) for x in lags),
+        origin_every=int(origin_every or samples_per_collision),
+        groups=groups,
+        particles=particles,
+        tracers=tracers,
+        grid=grid,
+        capacity=int(capacity),
+        block=max(8, 2 ** round(math.log2(math.sqrt(total)))),
+        samples_per_collision=int(samples_per_collision),
+    )
+
+
+def model(p: Params, config: Config) -> Model:
+    """The constants of the simulation at parameter point ``p`` (traceable)."""
+    n = gas.reduced_density(p.phi)  # n sigma^2, Eq. (1.14)
+    box = jnp.sqrt(config.particles / n)
+    tau = 1.0 / (SQRT_2PI * gas.chi(p.phi) * n)  # mean free time, v0 = 1
+    ds = gas.delta_star(p.alpha)
+    w = jnp.asarray(p.size_ratio, float)
+    return Model(
+        mass_ratio=jnp.asarray(p.mass_ratio, float),
+        delta=ds,
+        box=box,
+        cell=box / config.grid,
+        n_sigma2=n,
+        tau=tau,
+        contact=jnp.stack([jnp.ones_like(w), 0.5 * (1.0 + w), w]),
+        alpha_pair=jnp.stack([p.alpha, p.alpha0, p.alpha0]).astype(float),
+        delta_pair=jnp.stack([ds, p.lam * ds, p.lam * ds]),
+        dt_sample=tau / config.samples_per_collision,
+    )
+
+
+def _masses(m: Model, config: Config):
+    return jnp.concatenate(
+        [jnp.ones(config.particles), jnp.full(config.tracers, 1.0) * m.mass_ratio]
+    )
+
+
+def init(p: Params, config: Config, key) -> State:
+    """Disks on randomly chosen sites of a square lattice, each shifted at random by less
+    than half the room left between contact distance and spacing (so no overlap); gas
+    velocities at the HSS temperature T = 1/2 of Eq. (1.17), tracers at γ0 T (Eq. 2.6.2),
+    then the centre-of-mass velocity removed (zero total momentum). Traceable."""
+    m = model(p, config)
+    N, N0, P = config.particles, config.tracers, config.total
+    side = math.ceil(math.sqrt(P))
+    k_site, k_shift, k_gas, k_tr = jax.random.split(key, 4)
+    sites = jax.random.permutation(k_site, side * side)[:P]
+    spacing = m.box / side
+    smax = jnp.max(m.contact if N0 > 1 else m.contact[:2])
+    room = 0.499 * (spacing - smax)
+    shift = jax.random.uniform(k_shift, (P, 2), minval=-1.0, maxval=1.0) * room
+    r = (jnp.stack([sites % side, sites // side], axis=-1) + 0.5) * spacing + shift
+    v_gas = jax.random.normal(k_gas, (N, 2)) * math.sqrt(0.5)
+    g0 = tracer.gamma0(p)
+    v_tr = jax.random.normal(k_tr, (N0, 2)) * jnp.sqrt(0.5 * g0 / m.mass_ratio)
+    v = jnp.concatenate([v_gas, v_tr])
+    mass = _masses(m, config)
+    v = v - jnp.sum(mass[:, None] * v, axis=0) / jnp.sum(mass)
+    return _build(m, config, r, v)
+
+
+def from_positions(p: Params, config: Config, r, v) -> State:
+    """A state with the given positions (P, 2) and velocities (P, 2) (gas first, then the
+    tracers); raises ``ValueError`` if two disks overlap."""
+    state = _build(model(check_params(p), config), config, jnp.asarray(r), jnp.asarray(v))
+    gap = float(min_gap(state, config))
+    if gap < -1e-9:
+        raise ValueError(f"disks overlap: the closest pair is {-gap:.3g} inside contact")
+    return state
+
+
+def _build(m: Model, config: Config, r, v) -> State:
+    G, C, P = config.grid, config.capacity, config.total
+    r = jnp.mod(r, m.box)
+    cxy = jnp.clip(jnp.floor(r / m.cell).astype(jnp.int32), 0, G - 1)
+    cell = cxy[:, 0] + G * cxy[:, 1]
+    order = jnp.argsort(cell, stable=True)
+    sorted_cell = cell[order]
+    first = jnp.searchsorted(sorted_cell, sorted_cell).astype(jnp.int32)
+    rank = jnp.zeros(P, jnp.int32).at[order].set(jnp.arange(P, dtype=jnp.int32) - first)
+    slot = jnp.where(rank < C, rank, C)
+    members = (
+        jnp.full((G * G, C), -1, jnp.int32)
+        .at[cell, slot]
+        .set(jnp.arange(P, dtype=jnp.int32), mode="drop")
+    )
+    zero_i = jnp.zeros(P, jnp.int32)
+    nb = config.blocks * config.block
+    s = State(
+        model=m,
+        r=r,
+        v=v,
+        t_ref=jnp.zeros(P, r.dtype),
+        image=jnp.zeros((P, 2), jnp.int32),
+        cell=cell,
+        slot=slot,
+        count=zero_i,
+        members=members,
+        ev_time=jnp.full(nb, jnp.inf, r.dtype),
+        ev_kind=zero_i,
+        ev_partner=zero_i,
+        ev_count=zero_i,
+        block_min=None,
+        block_arg=None,
+        clock=jnp.zeros((), r.dtype),
+        **{f: None for f in _OBSERVABLES},
+    )
+    t, kind, partner, pcount = jax.vmap(lambda k: _predict(s, config, k, 0.0))(jnp.arange(P))
+    ev_time = s.ev_time.at[:P].set(t)
+    blocks = ev_time.reshape(config.blocks, config.block)
+    s = dataclasses.replace(
+        s,
+        ev_time=ev_time,
+        ev_kind=kind,
+        ev_partner=partner,
+        ev_count=pcount,
+        block_min=blocks.min(axis=1),
+        block_arg=(jnp.argmin(blocks, axis=1) + config.block * jnp.arange(config.blocks)).astype(
+            jnp.int32
+        ),
+    )
+    s = _fresh_observables(s, config)
+    return dataclasses.replace(s, overflow=jnp.sum(rank >= C, dtype=jnp.int32))
+
+
+_OBSERVABLES = (
+    "time",
+    "tick",
+    "collisions_gg",
+    "collisions_tg",
+    "collisions_tt",
+    "crossings",
+    "stale",
+    "overflow",
+    "stalls",
+    "virial",
+    "origin_r",
+    "origin_step",
+    "msd_sum",
+    "msd_count",
+    "samples",
+    "T_sum",
+    "T0_sum",
+    "Tmix_sum",
+    "a2_sum",
+)
+
+
+def _fresh_observables(s: State, config: Config) -> State:
+    """Zero the clocks of the observables and the running sums (used after equilibration);
+    the overflow and stall counters are kept (they flag an invalid run)."""
+    dtype = s.r.dtype
+    origin_r, origin_step, msd_sum, msd_count = msd_empty(config, config.tracers, dtype)
+    zero_i = jnp.zeros((), jnp.int32)
+    zero = jnp.zeros((), dtype)
+    keep = lambda x: zero_i if x is None else x  # noqa: E731
+    return dataclasses.replace(
+        s,
+        time=zero,
+        tick=zero_i,
+        collisions_gg=zero_i,
+        collisions_tg=zero_i,
+        collisions_tt=zero_i,
+        crossings=zero_i,
+        stale=zero_i,
+        overflow=keep(s.overflow),
+        stalls=keep(s.stalls),
+        virial=zero,
+        origin_r=origin_r,
+        origin_step=origin_step,
+        msd_sum=msd_sum,
+        msd_count=msd_count,
+        samples=zero,
+        T_sum=zero,
+        T0_sum=zero,
+        Tmix_sum=zero,
+        a2_sum=zero,
+    )
+
+
+def _safe(x):
+    return jnp.where(x == 0, 1.0, x)
+
+
+def _predict(s: State, config: Config, k, t):
+    """Earliest event of particle ``k`` from time ``t``: (time, kind, partner, partner's
+    counter). Pair k–j at contact distance σ_kj with d = r_j − r_k (nearest image) and
+    u = v_j − v_k meet at t + δ, δ = (d² − σ²)/(−d·u + √((d·u)² − u²(d² − σ²))) if d·u < 0 and
+    the root is real; an approaching pair already inside contact (round-off) meets at once."""
+    m, G, N = s.model, config.grid, config.particles
+    c = s.cell[k]
+    cx, cy = c % G, c // G
+    cand = s.members[(cx + _DX) % G + G * ((cy + _DY) % G)].reshape(-1)
+    j = jnp.maximum(cand, 0)
+    rk = s.r[k] + s.v[k] * (t - s.t_ref[k])
+    d = s.r[j] + s.v[j] * (t - s.t_ref[j])[:, None] - rk
+    d = d - m.box * jnp.round(d / m.box)
+    u = s.v[j] - s.v[k]
+    du, d2, u2 = jnp.sum(d * u, -1), jnp.sum(d * d, -1), jnp.sum(u * u, -1)
+    sig = m.contact[(k >= N).astype(jnp.int32) + (j >= N).astype(jnp.int32)]
+    c2 = d2 - sig**2
+    disc = du**2 - u2 * c2
+    hit = (cand >= 0) & (cand != k) & (du < 0) & (disc > 0)
+    dt = c2 / jnp.where(hit, -du + jnp.sqrt(jnp.where(hit, disc, 0.0)), 1.0)
+    dt = jnp.where(hit, jnp.maximum(dt, 0.0), jnp.inf)
+    n = jnp.argmin(dt)
+    x = rk - jnp.stack([cx, cy]).astype(rk.dtype) * m.cell  # position in the cell, in [0, a]
+    vk = s.v[k]
+    wall = jnp.where(vk > 0, (m.cell - x) / _safe(vk), jnp.where(vk < 0, -x / _safe(vk), jnp.inf))
+    times = jnp.stack([dt[n], *jnp.maximum(wall, 0.0)])
+    kind = jnp.argmin(times).astype(jnp.int32)
+    partner = jnp.where(kind == COLLISION, cand[n], -1)
+    return t + times[kind], kind, partner, s.count[j[n]]
+
+
+def _event(s: State, config: Config, t_stop) -> State:
+    """Process the earliest event if it comes before ``t_stop`` (else nothing changes)."""
+    m, N, P, G, C = s.model, config.particles, config.total, config.grid, config.capacity
+    b = jnp.argmin(s.block_min)
+    t, i = s.block_min[b], s.block_arg[b]
+    active = t < t_stop
+    kind = s.ev_kind[i]
+    j = jnp.maximum(s.ev_partner[i], 0)
+    is_pair = kind == COLLISION
+    collide = active & is_pair & (s.count[j] == s.ev_count[i])
+    cross = active & ~is_pair
+    # the pair at time t, and the collision rule (Eqs. 1.1-1.2, 2.2.1bis-2.2.2bis)
+    pair = jnp.stack([i, j])
+    t_pair, v_pair = s.t_ref[pair], s.v[pair]  # one read of each array (see the writes)
+    ri, rj = s.r[pair] + v_pair * (t - t_pair)[:, None]
+    vi, vj = v_pair
+    d = rj - ri
+    d = d - m.box * jnp.round(d / m.box)
+    sigma = d / _safe(jnp.sqrt(jnp.sum(d * d)))
+    kind_ij = (i >= N).astype(jnp.int32) + (j >= N).astype(jnp.int32)
+    mi = jnp.where(i >= N, m.mass_ratio, 1.0)
+    mj = jnp.where(j >= N, m.mass_ratio, 1.0)
+    wi, wj = collide_tracer(
+        vi, vj, sigma, m.alpha_pair[kind_ij], m.delta_pair[kind_ij], mj / (mi + mj), mi / (mi + mj)
+    )
+    virial = jnp.where(collide, mi * jnp.sum(d * (vi - wi)), 0.0)  # r_ij·Δp_i, r_ij = −d
+    # the crossing of a cell wall by i (axis 0 or 1), wrapping around the box
+    axis = jnp.clip(kind - 1, 0, 1)
+    c_old = s.cell[i]
+    cxy = jnp.stack([c_old % G, c_old // G])
+    move = jnp.where(vi[axis] > 0, 1, -1)
+    raw = cxy[axis] + move
+    wrap = (raw >= G).astype(jnp.int32) - (raw < 0).astype(jnp.int32)
+    new = raw - G * wrap
+    cxy = cxy.at[axis].set(new)
+    c_new = cxy[0] + G * cxy[1]
+    row = s.members[c_new]
+    free = jnp.argmax(row < 0).astype(jnp.int32)
+    has_free = row[free] < 0
+    slot_i = s.slot[i]
+    # writes (an index P, or G*G, is out of bounds: dropped)
+    idx = jnp.stack([jnp.where(collide | cross, i, P), jnp.where(collide, j, P)])
+    ci = jnp.where(cross, i, P)
+    r_i = jnp.where(cross, ri.at[axis].set((new + (move < 0)).astype(ri.dtype) * m.cell), ri)
+    # Each write below depends on a read of the array it updates (t ≥ t_ref, slot ≥ 0,
+    # free ≥ 0 always), so XLA can order the reads first and update in place; otherwise it
+    # copies the whole array every event.
+    s1 = dataclasses.replace(
+        s,
+        r=s.r.at[idx].set(jnp.stack([r_i, rj]), mode="drop"),
+        v=s.v.at[idx].set(jnp.stack([jnp.where(collide, wi, vi), wj]), mode="drop"),
+        t_ref=s.t_ref.at[idx].set(jnp.maximum(t, t_pair), mode="drop"),
+        count=s.count.at[jnp.where(collide, idx, P)].add(1, mode="drop"),
+        image=s.image.at[ci, axis].add(wrap, mode="drop"),
+        cell=s.cell.at[ci].set(c_new, mode="drop"),
+        slot=s.slot.at[ci].set(jnp.where(has_free & (slot_i >= 0), free, C), mode="drop"),
+        members=s.members.at[jnp.where(cross & (free >= 0), c_old, G * G), slot_i]
+        .set(-1, mode="drop")
+        .at[jnp.where(cross & has_free, c_new, G * G), free]
+        .set(i, mode="drop"),
+    )
+    # re-predict i (and j after a collision)
+    k2 = jnp.where(collide, j, i)
+    t_ev, kind_ev, partner, pcount = jax.vmap(lambda k: _predict(s1, config, k, t))(
+        jnp.stack([i, k2])
+    )
+    nb = config.blocks * config.block
+    w = jnp.stack([jnp.where(active, i, nb), jnp.where(collide, j, nb)])
+    ev_time = s.ev_time.at[w].set(t_ev, mode="drop")
+    block_min, block_arg = s.block_min, s.block_arg
+    for k in (i, k2):
+        bk = k // config.block
+        seg = jax.lax.dynamic_slice(ev_time, (bk * config.block,), (config.block,))
+        a = jnp.argmin(seg)
+        bw = jnp.where(active, bk, config.blocks)
+        block_min = block_min.at[bw].set(seg[a], mode="drop")
+        block_arg = block_arg.at[bw].set((bk * config.block + a).astype(jnp.int32), mode="drop")
+    one = lambda c: c.astype(jnp.int32)  # noqa: E731
+    return dataclasses.replace(
+        s1,
+        ev_time=ev_time,
+        ev_kind=s.ev_kind.at[w].set(kind_ev, mode="drop"),
+        ev_partner=s.ev_partner.at[w].set(partner, mode="drop"),
+        ev_count=s.ev_count.at[w].set(pcount, mode="drop"),
+        block_min=block_min,
+        block_arg=block_arg,
+        clock=jnp.where(active, t, s.clock),
+        collisions_gg=s.collisions_gg + one(collide & (kind_ij == 0)),
+        collisions_tg=s.collisions_tg + one(collide & (kind_ij == 1)),
+        collisions_tt=s.collisions_tt + one(collide & (kind_ij == 2)),
+        crossings=s.crossings + one(cross),
+        stale=s.stale + one(active & is_pair & ~collide),
+        overflow=s.overflow + one(cross & ~has_free),
+        virial=s.virial + virial,
+    )
+
+
+def step(s: State, config: Config) -> State:
+    """Process the next event of one (unbatched) replica."""
+    return _event(s, config, jnp.inf)
+
+
+def _positions(s: State, t, sl=slice(None)):
+    """Positions at time ``t`` (in the box frame, not wrapped)."""
+    return s.r[sl] + s.v[sl] * (t - s.t_ref[sl])[:, None]
+
+
+def _observe(s: State, config: Config, t) -> State:
+    N = config.particles
+    rt = _positions(s, t, slice(N, None)) + s.model.box * s.image[N:]
+    msd = msd_record((s.origin_r, s.origin_step, s.msd_sum, s.msd_count), s.tick, rt, config)
+    T, a2 = kinetic_moments(s.v[:N])
+    T0, _ = kinetic_moments(s.v[N:], s.model.mass_ratio)
+    Tmix = 0.5 * jnp.mean(_masses(s.model, config) * jnp.sum(s.v**2, axis=-1))
+    return dataclasses.replace(
+        s,
+        origin_r=msd[0],
+        origin_step=msd[1],
+        msd_sum=msd[2],
+        msd_count=msd[3],
+        tick=s.tick + 1,
+        samples=s.samples + 1,
+        T_sum=s.T_sum + T,
+        T0_sum=s.T0_sum + T0,
+        Tmix_sum=s.Tmix_sum + Tmix,
+        a2_sum=s.a2_sum + a2,
+    )
+
+
+def _sync(s: State, t) -> State:
+    """Move every particle to time ``t`` and make ``t`` the new zero of the clock."""
+    return dataclasses.replace(
+        s,
+        r=_positions(s, t),
+        t_ref=jnp.zeros_like(s.t_ref),
+        ev_time=s.ev_time - t,
+        block_min=s.block_min - t,
+        clock=s.clock - t,
+        time=s.time + t,
+    )
+
+
+def _flatten(s: State):
+    batch = s.clock.shape
+    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[len(batch) :]), s), batch
+
+
+def advance(s: State, config: Config, n_samples: int) -> State:
+    """Run ``n_samples`` sampling intervals (states with any leading batch axes: replicas,
+    parameter points), then synchronise the clocks. Each interval processes, in lockstep over
+    the batch, every event before its end, then samples the observables."""
+    flat, batch = _flatten(s)
+    event = jax.vmap(lambda x, ts: _event(x, config, ts))
+    observe = jax.vmap(lambda x, ts: _observe(x, config, ts))
+
+    def interval(k, x):
+        t_stop = (k + 1) * x.model.dt_sample
+
+        def pending(c):
+            return jnp.any(jnp.min(c[0].block_min, axis=-1) < t_stop) & (c[1] < config.max_events)
+
+        x, _ = jax.lax.while_loop(pending, lambda c: (event(c[0], t_stop), c[1] + 1), (x, 0))
+        late = jnp.min(x.block_min, axis=-1) < t_stop
+        x = dataclasses.replace(x, stalls=x.stalls + late.astype(jnp.int32))
+        return observe(x, t_stop)
+
+    flat = jax.lax.fori_loop(0, n_samples, interval, flat)
+    flat = jax.vmap(lambda x: _sync(x, n_samples * x.model.dt_sample))(flat)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+
+
+_advance_jit = jax.jit(advance, static_argnums=(1, 2))
+
+
+def _fresh_batched(s: State, config: Config) -> State:
+    flat, batch = _flatten(s)
+    flat = jax.vmap(lambda x: _fresh_observables(x, config))(flat)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+
+
+_fresh_jit = jax.jit(_fresh_batched, static_argnums=1)
+
+
+def min_gap(s: State, config: Config):
+    """min over pairs of (distance − contact distance) at the state's clock (O(P²): for tests
+    and checks); negative means an overlap."""
+    m, N = s.model, config.particles
+    r = _positions(s, s.clock)
+    d = r[:, None, :] - r[None, :, :]
+    d = d - m.box * jnp.round(d / m.box)
+    kind = (jnp.arange(config.total) >= N).astype(jnp.int32)
+    gap = jnp.sqrt(jnp.sum(d * d, -1)) - m.contact[kind[:, None] + kind[None, :]]
+    return jnp.min(jnp.where(jnp.eye(config.total, dtype=bool), jnp.inf, gap))
+
+
+def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
+    """Observables of one replica (or of a state with leading batch axes, reduced over them):
+    the MSD curve and D0* from its long-time slope (:func:`_simulation.fit_D0`), the gas and
+    tracer temperatures, a2, collision counts and frequency (with the Enskog value
+    √(2π) χ n σ √(2T/m) at the measured T), and the reduced pressure
+    p* = P/(n_tot T_mix) = 1 + W/(2 t P T_mix) from the virial W = Σ r_ij·Δp_i (d = 2,
+    n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*)."""
+    s = jax.device_get(s)
+    samples = float(np.sum(s.samples))
+    T = float(np.sum(s.T_sum)) / samples
+    Tmix = float(np.sum(s.Tmix_sum)) / samples
+    t_total = float(np.sum(s.time))
+    n = float(np.ravel(s.model.n_sigma2)[0])
+    D0, D0_err, lags, msd = fit_D0(
+        np.asarray(config.lags) * float(np.ravel(s.model.dt_sample)[0]),
+        s.msd_sum,
+        s.msd_count,
+        config,
+        config.tracers,
+        T=T,
+        mass_ratio=float(np.ravel(s.model.mass_ratio)[0]),
+        n_sigma2=n,
+        fit_from=fit_from,
+    )
+    gg, tg, tt = (int(np.sum(x)) for x in (s.collisions_gg, s.collisions_tg, s.collisions_tt))
+    return dict(
+        D0=D0,
+        D0_err=D0_err,
+        T=T,
+        gamma0=float(np.sum(s.T0_sum)) / samples / T,
+        delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
+        a2=float(np.sum(s.a2_sum)) / samples,
+        collisions=gg + tg + tt,
+        collisions_gg=gg,
+        collisions_tg=tg,
+        collisions_tt=tt,
+        crossings=int(np.sum(s.crossings)),
+        stale_events=int(np.sum(s.stale)),
+        collision_frequency=2.0 * gg / (config.particles * t_total),
+        enskog_frequency=SQRT_2PI * float(gas.chi(gas.solid_fraction(n))) * n * math.sqrt(2 * T),
+        p_star=1.0 + float(np.sum(s.virial)) / (2.0 * t_total * config.total * Tmix),
+        overflow=int(np.sum(s.overflow)),
+        stalls=int(np.sum(s.stalls)),
+        time=float(np.ravel(s.time)[0]),
+        lags=lags,
+        msd=msd,
+    )
+
+
+def run(
+    p: Params,
+    *,
+    key=0,
+    replicas=1,
+    collision_times=200.0,
+    equilibration=20.0,
+    particles=4000,
+    tracers=40,
+    samples_per_collision=10,
+    chunk_collisions=10.0,
+    progress=False,
+    checkpoint=None,
+    resume=None,
+    lags=None,
+    occupancy=1.0,
+):
+    """Run the MD at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points,
+    φ > 0) for ``equilibration`` then ``collision_times`` mean free times τ, ``replicas``
+    independent replicas per point, all in one compiled lockstep loop, in chunks of
+    ``chunk_collisions`` τ. Returns ``(results, state, config)``: one dict per point of
+    :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4), ``theory_p_star`` (Eq. 1.16),
+    ``theory_delta_star`` (Eq. 1.17), ``wall_s`` and ``collisions_per_s`` (all collisions of
+    the run over its wall time, compilation included). ``checkpoint``/``resume`` as in
+    :func:`jaxgran.dsmc.run` (identical results). Raises ``RuntimeError`` if a cell
+    overflowed or an interval hit ``max_events`` (the run is then invalid)."""
+    check_params(p)
+    points = jax.tree_util.tree_map(lambda x: np.atleast_1d(np.asarray(x, dtype=float)), p)
+    n_points = max(np.size(x) for x in jax.tree_util.tree_leaves(points))
+    points = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (n_points,)).copy(), points)
+    require(collision_times, lambda x, xp: x > 0, "collision_times must be > 0")
+    require(equilibration, lambda x, xp: x >= 0, "equilibration must be >= 0")
+    if replicas < 1:
+        raise ValueError(f"replicas must be >= 1, got {replicas}")
+    spc = samples_per_collision
+    config = make_config(
+        points,
+        particles=particles,
+        tracers=tracers,
+        samples_per_collision=spc,
+        max_lag=int(collision_times * spc / 2),
+        lags=lags,
+        occupancy=occupancy,
+    )
+    n_equil = int(round(equilibration * spc))
+    t0 = time.perf_counter()
+    state = None
+    if resume is None:
+        keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
+        keys = keys.reshape(n_points, replicas, -1)
+        pj = jax.tree_util.tree_map(jnp.asarray, points)
+        state = jax.jit(jax.vmap(jax.vmap(lambda q, k: init(q, config, k), (None, 0))))(pj, keys)
+    state, wall, processed = drive(
+        state,
+        lambda s, n: _advance_jit(s, config, n),
+        lambda s: _fresh_jit(s, config),
+        n_equil=n_equil,
+        n_total=n_equil + int(round(collision_times * spc)),
+        chunk=max(1, int(round(chunk_collisions * spc))),
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=progress,
+        collisions=lambda s: int(
+            np.sum(s.collisions_gg) + np.sum(s.collisions_tg) + np.sum(s.collisions_tt)
+        ),
+        label="md (samples)",
+        t0=t0,
+    )
+    if int(np.sum(state.overflow)) or int(np.sum(state.stalls)):
+        raise RuntimeError(
+            f"invalid MD run: {int(np.sum(state.overflow))} cell overflow(s) (raise "
+            f"capacity={config.capacity} via make_config), {int(np.sum(state.stalls))} "
+            f"interval(s) past max_events={config.max_events}"
+        )
+    results = []
+    for i in range(n_points):
+        si = jax.tree_util.tree_map(lambda x, i=i: x[i], state)
+        pi = jax.tree_util.tree_map(lambda x, i=i: float(x[i]), points)
+        r = measure(si, config)
+        r.update(
+            theory_D0=float(D0_theory(pi)),
+            theory_p_star=float(gas.pressure(pi.alpha, gas.delta_star(pi.alpha), pi.phi)),
+            theory_delta_star=float(gas.delta_star(pi.alpha)),
+            wall_s=wall,
+            collisions_per_s=processed / wall,
+        )
+        results.append(r)
+    return results, state, config
