@@ -93,7 +93,7 @@ def _range(text):
 def _figures(args):
     from .figures import make_figures
 
-    make_figures(args.only, out=args.out, dsmc=args.dsmc)
+    make_figures(args.only, out=args.out, dsmc=args.dsmc, md=args.md)
 
 
 def _phase_diagram(args):
@@ -137,14 +137,13 @@ def _phase_diagram(args):
     )
 
 
-def _dsmc(args):
-    from . import dsmc
+def _simulate(args, module, label, **options):
     from .checks import check
     from .gas import solid_fraction
 
     phi = solid_fraction(check("n_sigma2", args.density))
     p = _params(args).replace(phi=phi)
-    results, _, _ = dsmc.run(
+    results, _, _ = module.run(
         p,
         key=args.seed,
         replicas=args.replicas,
@@ -152,23 +151,68 @@ def _dsmc(args):
         equilibration=args.equilibration,
         particles=args.particles,
         tracers=args.tracers,
-        kick=args.kick,
-        steps_per_collision=args.steps_per_collision,
         progress=True,
         checkpoint=args.checkpoint,
         resume=args.resume,
+        **options,
     )
     r = {k: v for k, v in results[0].items() if k not in ("lags", "msd")}
     if args.json:
         print(json.dumps(r))
         return
     print(
-        f"DSMC  α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
+        f"{label}  α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
         f"λ={p.lam:g} nσ²={args.density:g}  N={args.particles} N0={args.tracers} "
         f"replicas={args.replicas}"
     )
     for key, value in r.items():
         print(f"  {key:<20}{value:>+22.12g}")
+
+
+def _dsmc(args):
+    from . import dsmc
+
+    _simulate(args, dsmc, "DSMC", kick=args.kick, steps_per_collision=args.steps_per_collision)
+
+
+def _md(args):
+    from . import md
+
+    _simulate(args, md, "MD", samples_per_collision=args.samples_per_collision)
+
+
+def _add_simulation(parser, tracers, density_required=False):
+    """Options shared by ``dsmc`` and ``md``."""
+    _add_params(parser, gas_state=False)
+    parser.set_defaults(phi=0.0, gstar=0.0)
+    parser.add_argument(
+        "--density",
+        type=float,
+        required=density_required,
+        default=None if density_required else 0.1,
+        metavar="NSIGMA2",
+        help="reduced density n σ²" + ("" if density_required else " (default 0.1)"),
+    )
+    parser.add_argument(
+        "--particles", type=int, default=4000, help="gas particles N (default 4000)"
+    )
+    parser.add_argument(
+        "--tracers", type=int, default=tracers, help=f"tracers N0 (default {tracers})"
+    )
+    parser.add_argument("--replicas", type=int, default=1, help="independent replicas (default 1)")
+    parser.add_argument(
+        "--collision-times",
+        type=float,
+        default=200.0,
+        help="measured run length in mean free times (default 200)",
+    )
+    parser.add_argument(
+        "--equilibration", type=float, default=20.0, help="discarded mean free times (default 20)"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoint", metavar="FILE", help="save the state after every chunk")
+    parser.add_argument("--resume", metavar="FILE", help="continue from a checkpoint")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def build_parser():
@@ -191,6 +235,7 @@ def build_parser():
         help=f"only these labels ({', '.join(labels)})",
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
+    figs.add_argument("--md", action="store_true", help="also the MD figures (~20 minutes)")
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)
 
@@ -205,27 +250,7 @@ def build_parser():
     pd.set_defaults(run=_phase_diagram)
 
     ds = sub.add_parser("dsmc", help="DSMC of the Δ-model: tracer diffusion from the MSD")
-    _add_params(ds, gas_state=False)
-    ds.set_defaults(phi=0.0, gstar=0.0)
-    ds.add_argument(
-        "--density",
-        type=float,
-        default=0.1,
-        metavar="NSIGMA2",
-        help="reduced density n σ² (default 0.1)",
-    )
-    ds.add_argument("--particles", type=int, default=4000, help="gas particles N (default 4000)")
-    ds.add_argument("--tracers", type=int, default=400, help="tracers N0 (default 400)")
-    ds.add_argument("--replicas", type=int, default=1, help="independent replicas (default 1)")
-    ds.add_argument(
-        "--collision-times",
-        type=float,
-        default=200.0,
-        help="measured run length in mean free times (default 200)",
-    )
-    ds.add_argument(
-        "--equilibration", type=float, default=20.0, help="discarded mean free times (default 20)"
-    )
+    _add_simulation(ds, tracers=400)
     ds.add_argument(
         "--steps-per-collision",
         type=int,
@@ -235,11 +260,17 @@ def build_parser():
     ds.add_argument(
         "--kick", action="store_true", help="the tracer also kicks its partners (needs --tracers 1)"
     )
-    ds.add_argument("--seed", type=int, default=0)
-    ds.add_argument("--checkpoint", metavar="FILE", help="save the state after every chunk")
-    ds.add_argument("--resume", metavar="FILE", help="continue from a checkpoint")
-    ds.add_argument("--json", action="store_true", help="print one JSON object")
     ds.set_defaults(run=_dsmc)
+
+    mdp = sub.add_parser("md", help="event-driven MD of Δ-model hard disks: MSD, D0, pressure")
+    _add_simulation(mdp, tracers=4, density_required=True)
+    mdp.add_argument(
+        "--samples-per-collision",
+        type=int,
+        default=10,
+        help="MSD and temperature samples per mean free time (default 10)",
+    )
+    mdp.set_defaults(run=_md)
     return parser
 
 

@@ -18,7 +18,7 @@ from .params import Params
 from .phase import phase_diagram, plot_phase_diagram
 from .theory import coefficients
 
-__all__ = ["DSMC_FIGURES", "FIGURES", "make_figures"]
+__all__ = ["DSMC_FIGURES", "FIGURES", "MD_FIGURES", "make_figures"]
 
 ALPHAS = np.linspace(0.1, 1.0, 91)  # common alpha = alpha0; the last point is elastic
 PANELS = "abc"
@@ -236,12 +236,17 @@ FIGURES = {
 }
 
 
-def make_figures(labels=None, out="figures", progress=True, dsmc=False):
-    """Regenerate the figures ``labels`` (default: every theory figure, plus the DSMC ones
-    of :data:`DSMC_FIGURES` if ``dsmc``) into ``out``; returns the labels."""
-    registry = {**FIGURES, **DSMC_FIGURES}
+def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False):
+    """Regenerate the figures ``labels`` into ``out`` and return the labels. Default: every
+    theory figure, plus the simulation figures of :data:`DSMC_FIGURES` if ``dsmc`` and of
+    :data:`MD_FIGURES` if ``md``. fig.simcaseI/II hold the points of every method asked for,
+    and keep those of the other method from an earlier run (read back from their CSV), so
+    ``--md`` adds MD points to the DSMC figure; a label named alone runs DSMC unless ``md``."""
+    methods = tuple(m for m, on in (("DSMC", dsmc), ("MD", md)) if on) or ("DSMC",)
+    registry = {**FIGURES, **DSMC_FIGURES, **MD_FIGURES}
     if labels is None:
         labels = list(FIGURES) + (list(DSMC_FIGURES) if dsmc else [])
+        labels += [lab for lab in MD_FIGURES if md and lab not in labels]
     labels = list(labels)
     unknown = [lab for lab in labels if lab not in registry]
     if unknown:
@@ -249,7 +254,10 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False):
     t0 = time.perf_counter()
     for k, label in enumerate(labels):
         t = time.perf_counter()
-        registry[label](out)
+        if label in SIM_CASES:
+            registry[label](out, methods=methods)
+        else:
+            registry[label](out)
         if progress:
             sys.stderr.write(
                 f"[{k + 1}/{len(labels)}] {label}: {time.perf_counter() - t:.1f} s "
@@ -260,88 +268,175 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False):
     return labels
 
 
-# ------------------------------------------------------------------ DSMC figures (Sec. 6)
+# ------------------------------------------------------------------ simulation figures (Sec. 6)
 DSMC_RUN = dict(particles=4000, tracers=400, replicas=4, collision_times=200.0, equilibration=20.0)
+# MD: few tracers (they kick the gas, and at λ = 4 each of their collisions injects ~λ² times
+# the energy of a gas one), N = 2000 to fit the figures in ~20 minutes of this CPU.
+MD_RUN = dict(particles=2000, tracers=4, replicas=4, collision_times=150.0, equilibration=20.0)
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
+MD_DENSITIES_I = (0.05, 0.1, 0.2, 0.4)
+MD_DENSITIES_III = (0.05, 0.1, 0.2, 0.3, 0.4)
+MD_MARKERS = {0.05: "x", 0.1: "o", 0.2: "^", 0.3: "D", 0.4: "s"}
+SIM_COLUMNS = ["label", "method", "n_sigma2", *PARAM_COLUMNS[:-2], "lam", "D0", "D0_err",
+               "theory_D0", "deviation", "ratio", "ratio_err", "theory_ratio", "T",
+               "delta_star", "gamma0", "collisions"]  # fmt: skip
 
 
-def _dsmc_points(points, n_sigma2, **run_kw):
-    """One vectorized DSMC run over a list of parameter dicts; returns the result dicts."""
-    from . import dsmc
+def _simulate(method, points, n_sigma2, **run_kw):
+    """One vectorized run of ``method`` ("DSMC" or "MD") over a list of parameter dicts at
+    density ``n_sigma2``; returns the result dicts."""
+    from . import dsmc, md
     from .gas import solid_fraction
 
+    module, base = (dsmc, DSMC_RUN) if method == "DSMC" else (md, MD_RUN)
     batch = Params(
         **{f: jnp.asarray([q[f] for q in points]) for f in points[0]},
         phi=jnp.full(len(points), solid_fraction(n_sigma2)),
     )
-    results, _, _ = dsmc.run(batch, progress=True, **{**DSMC_RUN, **run_kw})
+    results, _, _ = module.run(batch, progress=True, **{**base, **run_kw})
     return results
 
 
-def fig_simcaseI(out="figures", **run_kw):
-    """Fig. simcaseI: D0*(α)/D0*(1) for ω = μ = 1, α = α0, λ = 0.5 and 4 (DSMC points with
-    error bars over the first-Sonine lines; nσ² = 0.1, which the ratio does not depend on)."""
-    n_sigma2 = 0.1
-    points = [dict(alpha=a, alpha0=a, lam=lam) for lam in (0.5, 4.0) for a in SIMCASE_I_ALPHAS]
-    res = _dsmc_points(points, n_sigma2, **run_kw)
-    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+def _dsmc_points(points, n_sigma2, **run_kw):
+    return _simulate("DSMC", points, n_sigma2, **run_kw)
+
+
+def _point_rows(label, method, n_sigma2, points, results, ref=None):
+    """CSV rows of simulation points; with ``ref`` (a function of a point giving the index
+    of its reference point) also D0*/D0*(ref) and its theory."""
     rows = []
-    for lam, color in ((0.5, "tab:blue"), (4.0, "tab:red")):
-        p, c = _alpha_curves(Params(lam=lam))
-        ax.plot(ALPHAS, c["D0"] / c["D0"][-1], color=color, label=f"theory, $\\lambda={lam:g}$")
-        sel = [(q, r) for q, r in zip(points, res) if q["lam"] == lam]
-        ref = next(r for q, r in sel if q["alpha"] == 1.0)
-        for q, r in sel:
-            ratio = r["D0"] / ref["D0"]
-            err = (
-                ratio * math.hypot(r["D0_err"] / r["D0"], ref["D0_err"] / ref["D0"])
-                if q["alpha"] < 1
+    for q, r in zip(points, results):
+        row = dict(
+            label=label,
+            method=method,
+            n_sigma2=n_sigma2,
+            phi=math.pi * n_sigma2 / 4,  # Eq. (1.14)
+            alpha=q["alpha"],
+            alpha0=q["alpha0"],
+            size_ratio=q.get("size_ratio", 1.0),
+            mass_ratio=q.get("mass_ratio", 1.0),
+            lam=q["lam"],
+            D0=r["D0"],
+            D0_err=r["D0_err"],
+            theory_D0=r["theory_D0"],
+            deviation=r["D0"] / r["theory_D0"] - 1,
+            T=r["T"],
+            delta_star=r["delta_star"],
+            gamma0=r["gamma0"],
+            collisions=r["collisions"],
+        )
+        if ref is not None:
+            r1 = results[ref(q)]
+            row["ratio"] = r["D0"] / r1["D0"]
+            row["ratio_err"] = (
+                row["ratio"] * math.hypot(r["D0_err"] / r["D0"], r1["D0_err"] / r1["D0"])
+                if r is not r1
                 else 0.0
             )
-            theory = r["theory_D0"] / ref["theory_D0"]
-            rows.append(
-                dict(
-                    label="fig.simcaseI",
-                    lam=lam,
-                    alpha=q["alpha"],
-                    alpha0=q["alpha"],
-                    size_ratio=1.0,
-                    mass_ratio=1.0,
-                    n_sigma2=n_sigma2,
-                    D0=r["D0"],
-                    D0_err=r["D0_err"],
-                    theory_D0=r["theory_D0"],
-                    ratio=ratio,
-                    ratio_err=err,
-                    theory_ratio=theory,
-                    deviation=ratio / theory - 1,
-                )
-            )
-        x = [q["alpha"] for q, _ in sel]
-        y = [row["ratio"] for row in rows if row["lam"] == lam]
-        e = [row["ratio_err"] for row in rows if row["lam"] == lam]
+            row["theory_ratio"] = r["theory_D0"] / r1["theory_D0"]
+            row["deviation"] = row["ratio"] / row["theory_ratio"] - 1
+        rows.append(row)
+    return rows
+
+
+def _kept_rows(out, label, methods):
+    """Rows of the methods not rerun, from the figure's previous CSV (if any)."""
+    path = None if out is None else os.path.join(out, f"{label}.csv")
+    if path is None or not os.path.exists(path):
+        return []
+    with open(path, newline="") as fh:
+        old = list(csv.DictReader(fh))
+    kept = []
+    for r in old:
+        r["method"] = r.get("method") or "DSMC"  # CSVs from before the MD had DSMC only
+        if r["method"] not in methods:
+            kept.append({k: v if k in ("label", "method") else float(v) for k, v in r.items() if v})
+    return kept
+
+
+def _save_points(fig, rows, label, out):
+    rows = [{c: r.get(c, "") for c in SIM_COLUMNS} for r in rows]
+    return _save(fig, rows, label, out)
+
+
+def _groups(rows, *keys):
+    out = {}
+    for r in rows:
+        out.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return out
+
+
+def _draw_points(ax, rows, x, y, yerr, color, label_fmt):
+    for (method, n), grp in sorted(_groups(rows, "method", "n_sigma2").items()):
+        grp = sorted(grp, key=lambda r: r[x])
+        filled = method == "DSMC"
+        marker = "o" if filled else MD_MARKERS.get(round(n, 3), "o")
         ax.errorbar(
-            x, y, yerr=e, fmt="o", color=color, ms=5, capsize=2, label=f"DSMC, $\\lambda={lam:g}$"
+            [r[x] for r in grp],
+            [r[y] for r in grp],
+            yerr=[r[yerr] for r in grp],
+            fmt=marker,
+            color=color,
+            mfc=color if filled else "none",
+            ms=5,
+            capsize=2,
+            lw=0.8,
+            label=label_fmt(method, n),
+        )
+
+
+def fig_simcaseI(out="figures", methods=("DSMC",), **run_kw):
+    """Fig. simcaseI: D0*(α)/D0*(1) for ω = μ = 1, α = α0, λ = 0.5 (blue) and 4 (red):
+    theory lines, DSMC points (filled, nσ² = 0.1: the ratio does not depend on density in
+    DSMC) and MD points (open: nσ² = 0.05 ×, 0.1 ○, 0.2 △, 0.4 □)."""
+    label = "fig.simcaseI"
+    points = [dict(alpha=a, alpha0=a, lam=lam) for lam in (0.5, 4.0) for a in SIMCASE_I_ALPHAS]
+
+    def ref(q):
+        return next(k for k, x in enumerate(points) if x["lam"] == q["lam"] and x["alpha"] == 1)
+
+    rows = _kept_rows(out, label, methods)
+    for method in methods:
+        for n in (0.1,) if method == "DSMC" else MD_DENSITIES_I:
+            res = _simulate(method, points, n, **run_kw)
+            rows += _point_rows(label, method, n, points, res, ref)
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    for lam, color in ((0.5, "tab:blue"), (4.0, "tab:red")):
+        _, c = _alpha_curves(Params(lam=lam))
+        ax.plot(ALPHAS, c["D0"] / c["D0"][-1], color=color, label=f"theory, $\\lambda={lam:g}$")
+        _draw_points(
+            ax,
+            [r for r in rows if r["lam"] == lam],
+            "alpha",
+            "ratio",
+            "ratio_err",
+            color,
+            lambda m, n, lam=lam: f"{m} $n\\sigma^2={n:g}$, $\\lambda={lam:g}$",
         )
     ax.set_xlabel(r"$\alpha=\alpha_0$")
     ax.set_ylabel(r"$D_0^*(\alpha)/D_0^*(1)$")
     ax.set_title(r"case I: $\omega=\mu=1$")
-    ax.legend(fontsize=8)
-    return _save(fig, rows, "fig.simcaseI", out)
+    ax.legend(fontsize=6, ncol=2)
+    return _save_points(fig, rows, label, out)
 
 
-def fig_simcaseII(out="figures", **run_kw):
-    """Fig. simcaseII: D0*(ω) for μ = ω², α = α0 = 0.8, λ = 2, nσ² = 0.1 (DSMC and theory)."""
-    n_sigma2, alpha, lam = 0.1, 0.8, 2.0
+def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
+    """Fig. simcaseII: D0*(ω) for μ = ω², α = α0 = 0.8, λ = 2, nσ² = 0.1: theory line, MD
+    (open circles) and DSMC (filled circles)."""
     from .gas import solid_fraction
     from .transport import D0
 
+    label, n_sigma2, alpha, lam = "fig.simcaseII", 0.1, 0.8, 2.0
     points = [
         dict(alpha=alpha, alpha0=alpha, lam=lam, size_ratio=w, mass_ratio=w**2)
         for w in SIMCASE_II_OMEGAS
     ]
-    res = _dsmc_points(points, n_sigma2, **run_kw)
+    rows = _kept_rows(out, label, methods)
+    for method in methods:
+        rows += _point_rows(
+            label, method, n_sigma2, points, _simulate(method, points, n_sigma2, **run_kw)
+        )
     w_line = np.linspace(SIMCASE_II_OMEGAS[0], SIMCASE_II_OMEGAS[-1], 101)
     line = jax.vmap(
         lambda w: D0(
@@ -352,84 +447,116 @@ def fig_simcaseII(out="figures", **run_kw):
     )(jnp.asarray(w_line))
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     ax.plot(w_line, np.asarray(line), "k-", label="theory (first Sonine)")
-    ax.errorbar(
-        SIMCASE_II_OMEGAS,
-        [r["D0"] for r in res],
-        yerr=[r["D0_err"] for r in res],
-        fmt="o",
-        color="k",
-        ms=5,
-        capsize=2,
-        label="DSMC",
-    )
-    rows = [
-        dict(
-            label="fig.simcaseII",
-            lam=lam,
-            alpha=alpha,
-            alpha0=alpha,
-            size_ratio=q["size_ratio"],
-            mass_ratio=q["mass_ratio"],
-            n_sigma2=n_sigma2,
-            D0=r["D0"],
-            D0_err=r["D0_err"],
-            theory_D0=r["theory_D0"],
-            deviation=r["D0"] / r["theory_D0"] - 1,
-        )
-        for q, r in zip(points, res)
-    ]
+    _draw_points(ax, rows, "size_ratio", "D0", "D0_err", "k", lambda m, n: m)
     ax.set_xlabel(r"$\omega=\sigma_0/\sigma$ ($\mu=\omega^2$)")
     ax.set_ylabel(r"$D_0^*$")
     ax.set_title(r"case II: $\alpha=\alpha_0=0.8$, $\lambda=2$, $n\sigma^2=0.1$")
     ax.legend(fontsize=8)
-    return _save(fig, rows, "fig.simcaseII", out)
+    return _save_points(fig, rows, label, out)
 
 
-def fig_msd_dsmc(out="figures", **run_kw):
-    """Tracer MSD from DSMC at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8 (log–log): a
-    ballistic regime (slope 2) for t ≲ τ, then the diffusive one (slope 1)."""
-    n_sigma2 = 0.4
-    alphas = (0.2, 0.5, 0.8)
+def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
+    """Fig. simcaseIII: D0*(α)/D0*(1) against nσ² for ω = μ = 1, α = α0 = 0.4, λ = 4: the
+    theory line (density independent) and MD points."""
+    from .gas import solid_fraction
+    from .transport import D0
+
+    label = "fig.simcaseIII"
+    points = [dict(alpha=a, alpha0=a, lam=4.0) for a in (0.4, 1.0)]
+    rows = []
+    for n in MD_DENSITIES_III:
+        res = _simulate("MD", points, n, **run_kw)
+        rows += _point_rows(label, "MD", n, points, res, lambda q: 1)[:1]
+    n_line = np.linspace(0.0, max(MD_DENSITIES_III), 41)
+
+    def ratio(n):
+        phi = solid_fraction(n)
+        return D0(Params(alpha=0.4, lam=4.0, phi=phi)) / D0(Params(alpha=1.0, lam=4.0, phi=phi))
+
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    ax.plot(n_line, np.asarray(jax.vmap(ratio)(jnp.asarray(n_line))), "k-", label="theory")
+    ax.errorbar(
+        [r["n_sigma2"] for r in rows],
+        [r["ratio"] for r in rows],
+        yerr=[r["ratio_err"] for r in rows],
+        fmt="o",
+        mfc="none",
+        color="k",
+        capsize=2,
+        label="MD",
+    )
+    ax.set_xlabel(r"$n\sigma^2$")
+    ax.set_ylabel(r"$D_0^*(\alpha)/D_0^*(1)$")
+    ax.set_title(r"case III: $\omega=\mu=1$, $\alpha=\alpha_0=0.4$, $\lambda=4$")
+    ax.legend(fontsize=8)
+    return _save_points(fig, rows, label, out)
+
+
+def _msd_figure(out, label, method, title, transient, **run_kw):
+    """Tracer MSD at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8 (log–log): the ballistic
+    line ⟨v0²⟩t² (dotted), the final diffusive line 4Dt (dashed, from the fitted D0*) and,
+    if ``transient``, the line 4D_transient t fitted on 2τ ≤ t ≤ 10τ (dash-dotted), drawn
+    where it differs from the final one by more than 5%."""
+    n_sigma2, alphas = 0.4, (0.2, 0.5, 0.8)
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in alphas]
-    res = _dsmc_points(points, n_sigma2, **run_kw)
+    res = _simulate(method, points, n_sigma2, **run_kw)
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     rows = []
     for a, r, color in zip(alphas, res, ("tab:red", "tab:green", "tab:blue")):
         t, msd = r["lags"], r["msd"]
+        tau = t[0] * (10 if method == "MD" else 50)  # first lag: 1 sample (MD) or step (DSMC)
         ax.loglog(t, msd, "-", color=color, label=f"$\\alpha={a:g}$")
         v2 = 2 * r["T"] * r["gamma0"]  # <v0^2> = 2 T0/m0 (d = 2, m0 = m = 1)
-        ax.loglog(t[t < 2], v2 * t[t < 2] ** 2, ":", color=color, lw=1)
+        ballistic = t < 2 * tau
+        ax.loglog(t[ballistic], v2 * t[ballistic] ** 2, ":", color=color, lw=1)
         D = r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))  # back from D0* to D_tracer
-        ax.loglog(t[t > 5], 4 * D * t[t > 5], "--", color=color, lw=1)
+        late = t > 5 * tau
+        ax.loglog(t[late], 4 * D * t[late], "--", color=color, lw=1)
+        D_tr = float("nan")
+        window = (t >= 2 * tau) & (t <= 10 * tau)
+        if transient and window.sum() >= 3:
+            D_tr = np.polyfit(t[window], msd[window], 1)[0] / 4
+            if abs(D_tr / D - 1) > 0.05:
+                mid = (t > tau) & (t < 30 * tau)
+                ax.loglog(t[mid], 4 * D_tr * t[mid], "-.", color=color, lw=1)
         rows += [
-            dict(
-                label="fig.MSD_dsmc",
-                alpha=a,
-                lam=4.0,
-                n_sigma2=n_sigma2,
-                t=ti,
-                msd=mi,
-                ballistic=v2 * ti**2,
-                diffusive=4 * D * ti,
-            )
+            dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, msd=mi,
+                 ballistic=v2 * ti**2, diffusive=4 * D * ti, D_final=D, D_transient=D_tr)
             for ti, mi in zip(t, msd)
-        ]
+        ]  # fmt: skip
     ax.set_xlabel(r"$t$ (units $\sigma\sqrt{m/2T}$)")
     ax.set_ylabel("MSD")
-    ax.set_title(r"DSMC, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$", fontsize=10)
-    ax.text(
-        0.02,
-        0.02,
-        "dotted: ballistic $t^2$; dashed: diffusive $4Dt$",
-        transform=ax.transAxes,
-        fontsize=8,
-    )
+    ax.set_title(title, fontsize=10)
+    text = "dotted: ballistic $t^2$; dashed: diffusive $4Dt$"
+    ax.text(0.02, 0.02, text + ("; dash-dot: transient" if transient else ""),
+            transform=ax.transAxes, fontsize=8)  # fmt: skip
     ax.legend(fontsize=8)
-    return _save(fig, rows, "fig.MSD_dsmc", out)
+    return _save(fig, rows, label, out)
 
 
+def fig_msd(out="figures", **run_kw):
+    """Fig. MSD (MD): ballistic, then at high density and low α a transient diffusive regime,
+    then the final one."""
+    kw = {"collision_times": 300.0, **run_kw}
+    title = r"MD, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
+    return _msd_figure(out, "fig.MSD", "MD", title, True, **kw)
+
+
+def fig_msd_dsmc(out="figures", **run_kw):
+    """The same MSD from DSMC: only the ballistic and the diffusive regimes."""
+    title = r"DSMC, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
+    return _msd_figure(out, "fig.MSD_dsmc", "DSMC", title, False, **run_kw)
+
+
+SIM_CASES = ("fig.simcaseI", "fig.simcaseII")
 DSMC_FIGURES = {
     "fig.simcaseI": fig_simcaseI,
     "fig.simcaseII": fig_simcaseII,
     "fig.MSD_dsmc": fig_msd_dsmc,
+}
+MD_FIGURES = {
+    "fig.MSD": fig_msd,
+    "fig.simcaseI": fig_simcaseI,
+    "fig.simcaseII": fig_simcaseII,
+    "fig.simcaseIII": fig_simcaseIII,
 }

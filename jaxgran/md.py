@@ -66,6 +66,8 @@ __all__ = [
     "measure",
     "min_gap",
     "model",
+    "per_particle",
+    "positions",
     "run",
     "step",
 ]
@@ -81,7 +83,7 @@ class Config(LagGrid):
     """Static sizes (hashable: part of the compiled program); the lag grid is in samples."""
 
     particles: int = 4000  # gas disks N
-    tracers: int = 40
+    tracers: int = 4
     grid: int = 3  # cells per side
     capacity: int = 8  # slots per cell
     block: int = 64
@@ -120,14 +122,12 @@ class State:
     """The simulation state (a pytree) of one replica."""
 
     model: Model
-    r: jax.Array  # (P, 2) positions at the particles' own times t_ref, in the box
-    v: jax.Array  # (P, 2)
-    t_ref: jax.Array  # (P,)
-    image: jax.Array  # (P, 2) box crossings: unwrapped position = r + L image
-    cell: jax.Array  # (P,)
-    slot: jax.Array  # (P,) slot in the cell's member list
-    count: jax.Array  # (P,) collisions suffered
+    slots: jax.Array  # (grid², capacity, 5): x, y, vx, vy, t_ref of the particle in each slot
     members: jax.Array  # (grid², capacity) particle ids, -1 empty
+    cell: jax.Array  # (P,) the particle's cell
+    slot: jax.Array  # (P,) and slot in it
+    image: jax.Array  # (P, 2) box crossings: unwrapped position = r + L image
+    count: jax.Array  # (P,) collisions suffered
     ev_time: jax.Array  # (blocks*block,) earliest predicted event (inf: none, padding)
     ev_kind: jax.Array  # (P,) COLLISION, CROSS_X or CROSS_Y
     ev_partner: jax.Array  # (P,)
@@ -167,7 +167,7 @@ def make_config(
     p: Params,
     *,
     particles=4000,
-    tracers=40,
+    tracers=4,
     lags=None,
     max_lag=None,
     origin_every=None,
@@ -231,7 +231,7 @@ def make_config(
 
 def model(p: Params, config: Config) -> Model:
     """The constants of the simulation at parameter point ``p`` (traceable)."""
-    n = gas.reduced_density(p.phi)  # n sigma^2, Eq. (1.14)
+    n = jnp.asarray(gas.reduced_density(p.phi), float)  # n sigma^2, Eq. (1.14)
     box = jnp.sqrt(config.particles / n)
     tau = 1.0 / (SQRT_2PI * gas.chi(p.phi) * n)  # mean free time, v0 = 1
     ds = gas.delta_star(p.alpha)
@@ -300,24 +300,18 @@ def _build(m: Model, config: Config, r, v) -> State:
     first = jnp.searchsorted(sorted_cell, sorted_cell).astype(jnp.int32)
     rank = jnp.zeros(P, jnp.int32).at[order].set(jnp.arange(P, dtype=jnp.int32) - first)
     slot = jnp.where(rank < C, rank, C)
-    members = (
-        jnp.full((G * G, C), -1, jnp.int32)
-        .at[cell, slot]
-        .set(jnp.arange(P, dtype=jnp.int32), mode="drop")
-    )
+    ids = jnp.arange(P, dtype=jnp.int32)
+    rows = jnp.concatenate([r, v, jnp.zeros((P, 1), r.dtype)], axis=1)
     zero_i = jnp.zeros(P, jnp.int32)
-    nb = config.blocks * config.block
     s = State(
         model=m,
-        r=r,
-        v=v,
-        t_ref=jnp.zeros(P, r.dtype),
-        image=jnp.zeros((P, 2), jnp.int32),
+        slots=jnp.zeros((G * G, C, 5), r.dtype).at[cell, slot].set(rows, mode="drop"),
+        members=jnp.full((G * G, C), -1, jnp.int32).at[cell, slot].set(ids, mode="drop"),
         cell=cell,
         slot=slot,
+        image=jnp.zeros((P, 2), jnp.int32),
         count=zero_i,
-        members=members,
-        ev_time=jnp.full(nb, jnp.inf, r.dtype),
+        ev_time=jnp.full(config.blocks * config.block, jnp.inf, r.dtype),
         ev_kind=zero_i,
         ev_partner=zero_i,
         ev_count=zero_i,
@@ -326,7 +320,7 @@ def _build(m: Model, config: Config, r, v) -> State:
         clock=jnp.zeros((), r.dtype),
         **{f: None for f in _OBSERVABLES},
     )
-    t, kind, partner, pcount = jax.vmap(lambda k: _predict(s, config, k, 0.0))(jnp.arange(P))
+    t, kind, partner, pcount = jax.vmap(lambda k: _predict(s, config, k, 0.0))(ids)
     ev_time = s.ev_time.at[:P].set(t)
     blocks = ev_time.reshape(config.blocks, config.block)
     s = dataclasses.replace(
@@ -342,6 +336,13 @@ def _build(m: Model, config: Config, r, v) -> State:
     )
     s = _fresh_observables(s, config)
     return dataclasses.replace(s, overflow=jnp.sum(rank >= C, dtype=jnp.int32))
+
+
+def per_particle(s: State):
+    """Per-particle arrays (r, v, t_ref): positions (P, 2) in the box frame at the particles'
+    own times t_ref (P,), velocities (P, 2); gas first, then the tracers."""
+    rows = s.slots[s.cell, jnp.minimum(s.slot, s.members.shape[-1] - 1)]
+    return rows[:, :2], rows[:, 2:4], rows[:, 4]
 
 
 _OBSERVABLES = (
@@ -370,7 +371,7 @@ _OBSERVABLES = (
 def _fresh_observables(s: State, config: Config) -> State:
     """Zero the clocks of the observables and the running sums (used after equilibration);
     the overflow and stall counters are kept (they flag an invalid run)."""
-    dtype = s.r.dtype
+    dtype = s.slots.dtype
     origin_r, origin_step, msd_sum, msd_count = msd_empty(config, config.tracers, dtype)
     zero_i = jnp.zeros((), jnp.int32)
     zero = jnp.zeros((), dtype)
@@ -403,35 +404,47 @@ def _safe(x):
     return jnp.where(x == 0, 1.0, x)
 
 
+def _times(rows, t):
+    """Positions of slot rows (..., 5) at time t."""
+    return rows[..., :2] + rows[..., 2:4] * (t - rows[..., 4:5])
+
+
 def _predict(s: State, config: Config, k, t):
     """Earliest event of particle ``k`` from time ``t``: (time, kind, partner, partner's
     counter). Pair k–j at contact distance σ_kj with d = r_j − r_k (nearest image) and
     u = v_j − v_k meet at t + δ, δ = (d² − σ²)/(−d·u + √((d·u)² − u²(d² − σ²))) if d·u < 0 and
-    the root is real; an approaching pair already inside contact (round-off) meets at once."""
-    m, G, N = s.model, config.grid, config.particles
+    the root is real; an approaching pair already inside contact (round-off) meets at once.
+    The 3 × 3 cells around k are read as 9 contiguous blocks of slots."""
+    m, G, N, L = s.model, config.grid, config.particles, s.model.box
     c = s.cell[k]
     cx, cy = c % G, c // G
-    cand = s.members[(cx + _DX) % G + G * ((cy + _DY) % G)].reshape(-1)
-    j = jnp.maximum(cand, 0)
-    rk = s.r[k] + s.v[k] * (t - s.t_ref[k])
-    d = s.r[j] + s.v[j] * (t - s.t_ref[j])[:, None] - rk
-    d = d - m.box * jnp.round(d / m.box)
-    u = s.v[j] - s.v[k]
-    du, d2, u2 = jnp.sum(d * u, -1), jnp.sum(d * d, -1), jnp.sum(u * u, -1)
-    sig = m.contact[(k >= N).astype(jnp.int32) + (j >= N).astype(jnp.int32)]
-    c2 = d2 - sig**2
-    disc = du**2 - u2 * c2
+    nbr = (cx + _DX) % G + G * ((cy + _DY) % G)
+    cand = s.members[nbr].reshape(-1)
+    x, y, vx, vy, t_ref = s.slots[nbr].reshape(-1, 5).T
+    xk, yk, vxk, vyk, t_k = s.slots[c, jnp.minimum(s.slot[k], config.capacity - 1)]
+    xk, yk = xk + vxk * (t - t_k), yk + vyk * (t - t_k)
+    # component by component: far faster on CPU than reductions over a length-2 axis
+    dx, dy = x + vx * (t - t_ref) - xk, y + vy * (t - t_ref) - yk
+    dx, dy = dx - L * jnp.round(dx / L), dy - L * jnp.round(dy / L)
+    ux, uy = vx - vxk, vy - vyk
+    du, d2, u2 = dx * ux + dy * uy, dx * dx + dy * dy, ux * ux + uy * uy
+    tk, tj = k >= N, cand >= N  # tracers?
+    sig = jnp.where(tk & tj, m.contact[2], jnp.where(tk | tj, m.contact[1], m.contact[0]))
+    c2 = d2 - sig * sig
+    disc = du * du - u2 * c2
     hit = (cand >= 0) & (cand != k) & (du < 0) & (disc > 0)
     dt = c2 / jnp.where(hit, -du + jnp.sqrt(jnp.where(hit, disc, 0.0)), 1.0)
     dt = jnp.where(hit, jnp.maximum(dt, 0.0), jnp.inf)
     n = jnp.argmin(dt)
-    x = rk - jnp.stack([cx, cy]).astype(rk.dtype) * m.cell  # position in the cell, in [0, a]
-    vk = s.v[k]
-    wall = jnp.where(vk > 0, (m.cell - x) / _safe(vk), jnp.where(vk < 0, -x / _safe(vk), jnp.inf))
-    times = jnp.stack([dt[n], *jnp.maximum(wall, 0.0)])
+    # walls of the own cell (position in the cell in [0, a])
+    wall = [
+        jnp.where(v > 0, (m.cell - q) / _safe(v), jnp.where(v < 0, -q / _safe(v), jnp.inf))
+        for q, v in ((xk - cx * m.cell, vxk), (yk - cy * m.cell, vyk))
+    ]
+    times = jnp.stack([dt[n], *jnp.maximum(jnp.stack(wall), 0.0)])
     kind = jnp.argmin(times).astype(jnp.int32)
     partner = jnp.where(kind == COLLISION, cand[n], -1)
-    return t + times[kind], kind, partner, s.count[j[n]]
+    return t + times[kind], kind, partner, s.count[jnp.maximum(cand[n], 0)]
 
 
 def _event(s: State, config: Config, t_stop) -> State:
@@ -447,9 +460,10 @@ def _event(s: State, config: Config, t_stop) -> State:
     cross = active & ~is_pair
     # the pair at time t, and the collision rule (Eqs. 1.1-1.2, 2.2.1bis-2.2.2bis)
     pair = jnp.stack([i, j])
-    t_pair, v_pair = s.t_ref[pair], s.v[pair]  # one read of each array (see the writes)
-    ri, rj = s.r[pair] + v_pair * (t - t_pair)[:, None]
-    vi, vj = v_pair
+    cells, slots_ij = s.cell[pair], jnp.minimum(s.slot[pair], C - 1)
+    rows = s.slots[cells, slots_ij]  # the one read of the slot data (see the writes)
+    ri, rj = _times(rows, t)
+    vi, vj = rows[:, 2:4]
     d = rj - ri
     d = d - m.box * jnp.round(d / m.box)
     sigma = d / _safe(jnp.sqrt(jnp.sum(d * d)))
@@ -462,7 +476,7 @@ def _event(s: State, config: Config, t_stop) -> State:
     virial = jnp.where(collide, mi * jnp.sum(d * (vi - wi)), 0.0)  # r_ij·Δp_i, r_ij = −d
     # the crossing of a cell wall by i (axis 0 or 1), wrapping around the box
     axis = jnp.clip(kind - 1, 0, 1)
-    c_old = s.cell[i]
+    c_old = cells[0]
     cxy = jnp.stack([c_old % G, c_old // G])
     move = jnp.where(vi[axis] > 0, 1, -1)
     raw = cxy[axis] + move
@@ -473,27 +487,35 @@ def _event(s: State, config: Config, t_stop) -> State:
     row = s.members[c_new]
     free = jnp.argmax(row < 0).astype(jnp.int32)
     has_free = row[free] < 0
-    slot_i = s.slot[i]
-    # writes (an index P, or G*G, is out of bounds: dropped)
-    idx = jnp.stack([jnp.where(collide | cross, i, P), jnp.where(collide, j, P)])
-    ci = jnp.where(cross, i, P)
     r_i = jnp.where(cross, ri.at[axis].set((new + (move < 0)).astype(ri.dtype) * m.cell), ri)
-    # Each write below depends on a read of the array it updates (t ≥ t_ref, slot ≥ 0,
-    # free ≥ 0 always), so XLA can order the reads first and update in place; otherwise it
-    # copies the whole array every event.
+    # New slot rows: i (collided, or moved to its new cell) and j (collided). Each write
+    # depends on a read of the array it updates (t ≥ t_ref, free ≥ 0 always), so XLA orders
+    # the reads first and updates in place; otherwise it copies the array every event.
+    new_rows = jnp.stack(
+        [
+            jnp.concatenate([r_i, jnp.where(collide, wi, vi), jnp.maximum(t, rows[0, 4:])]),
+            jnp.concatenate([rj, wj, jnp.maximum(t, rows[1, 4:])]),
+        ]
+    )
+    out_cell = jnp.stack(
+        [
+            jnp.where(collide, c_old, jnp.where(cross & has_free, c_new, G * G)),
+            jnp.where(collide, cells[1], G * G),
+        ]
+    )
+    out_slot = jnp.stack([jnp.where(cross, free, slots_ij[0]), slots_ij[1]])
+    ci = jnp.where(cross, i, P)  # an index P, or G*G, is out of bounds: the write is dropped
     s1 = dataclasses.replace(
         s,
-        r=s.r.at[idx].set(jnp.stack([r_i, rj]), mode="drop"),
-        v=s.v.at[idx].set(jnp.stack([jnp.where(collide, wi, vi), wj]), mode="drop"),
-        t_ref=s.t_ref.at[idx].set(jnp.maximum(t, t_pair), mode="drop"),
-        count=s.count.at[jnp.where(collide, idx, P)].add(1, mode="drop"),
-        image=s.image.at[ci, axis].add(wrap, mode="drop"),
-        cell=s.cell.at[ci].set(c_new, mode="drop"),
-        slot=s.slot.at[ci].set(jnp.where(has_free & (slot_i >= 0), free, C), mode="drop"),
-        members=s.members.at[jnp.where(cross & (free >= 0), c_old, G * G), slot_i]
+        slots=s.slots.at[out_cell, out_slot].set(new_rows, mode="drop"),
+        members=s.members.at[jnp.where(cross & (free >= 0), c_old, G * G), slots_ij[0]]
         .set(-1, mode="drop")
         .at[jnp.where(cross & has_free, c_new, G * G), free]
         .set(i, mode="drop"),
+        cell=s.cell.at[ci].set(c_new, mode="drop"),
+        slot=s.slot.at[ci].set(jnp.where(has_free & (slots_ij[0] >= 0), free, C), mode="drop"),
+        image=s.image.at[ci, axis].add(wrap, mode="drop"),
+        count=s.count.at[jnp.where(collide, pair, P)].add(1, mode="drop"),
     )
     # re-predict i (and j after a collision)
     k2 = jnp.where(collide, j, i)
@@ -536,18 +558,20 @@ def step(s: State, config: Config) -> State:
     return _event(s, config, jnp.inf)
 
 
-def _positions(s: State, t, sl=slice(None)):
-    """Positions at time ``t`` (in the box frame, not wrapped)."""
-    return s.r[sl] + s.v[sl] * (t - s.t_ref[sl])[:, None]
+def positions(s: State, t=None):
+    """Positions (P, 2) at time ``t`` (default: the state's clock), box frame, not wrapped."""
+    r, v, t_ref = per_particle(s)
+    return r + v * ((s.clock if t is None else t) - t_ref)[:, None]
 
 
 def _observe(s: State, config: Config, t) -> State:
     N = config.particles
-    rt = _positions(s, t, slice(N, None)) + s.model.box * s.image[N:]
+    r, v, t_ref = per_particle(s)
+    rt = r[N:] + v[N:] * (t - t_ref[N:])[:, None] + s.model.box * s.image[N:]
     msd = msd_record((s.origin_r, s.origin_step, s.msd_sum, s.msd_count), s.tick, rt, config)
-    T, a2 = kinetic_moments(s.v[:N])
-    T0, _ = kinetic_moments(s.v[N:], s.model.mass_ratio)
-    Tmix = 0.5 * jnp.mean(_masses(s.model, config) * jnp.sum(s.v**2, axis=-1))
+    T, a2 = kinetic_moments(v[:N])
+    T0, _ = kinetic_moments(v[N:], s.model.mass_ratio)
+    Tmix = 0.5 * jnp.mean(_masses(s.model, config) * jnp.sum(v**2, axis=-1))
     return dataclasses.replace(
         s,
         origin_r=msd[0],
@@ -565,10 +589,11 @@ def _observe(s: State, config: Config, t) -> State:
 
 def _sync(s: State, t) -> State:
     """Move every particle to time ``t`` and make ``t`` the new zero of the clock."""
+    rows = s.slots
+    slots = jnp.concatenate([_times(rows, t), rows[..., 2:4], jnp.zeros_like(rows[..., 4:])], -1)
     return dataclasses.replace(
         s,
-        r=_positions(s, t),
-        t_ref=jnp.zeros_like(s.t_ref),
+        slots=slots,
         ev_time=s.ev_time - t,
         block_min=s.block_min - t,
         clock=s.clock - t,
@@ -578,7 +603,8 @@ def _sync(s: State, t) -> State:
 
 def _flatten(s: State):
     batch = s.clock.shape
-    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[len(batch) :]), s), batch
+    flat = jax.tree_util.tree_map(lambda x: jnp.reshape(x, (-1,) + jnp.shape(x)[len(batch) :]), s)
+    return flat, batch
 
 
 def advance(s: State, config: Config, n_samples: int) -> State:
@@ -621,7 +647,7 @@ def min_gap(s: State, config: Config):
     """min over pairs of (distance − contact distance) at the state's clock (O(P²): for tests
     and checks); negative means an overlap."""
     m, N = s.model, config.particles
-    r = _positions(s, s.clock)
+    r = positions(s)
     d = r[:, None, :] - r[None, :, :]
     d = d - m.box * jnp.round(d / m.box)
     kind = (jnp.arange(config.total) >= N).astype(jnp.int32)
@@ -686,7 +712,7 @@ def run(
     collision_times=200.0,
     equilibration=20.0,
     particles=4000,
-    tracers=40,
+    tracers=4,
     samples_per_collision=10,
     chunk_collisions=10.0,
     progress=False,
@@ -718,7 +744,7 @@ def run(
         particles=particles,
         tracers=tracers,
         samples_per_collision=spc,
-        max_lag=int(collision_times * spc / 2),
+        max_lag=int(collision_times * spc / 4),  # long lags have few independent origins
         lags=lags,
         occupancy=occupancy,
     )

@@ -1,0 +1,274 @@
+"""Event-driven MD (jaxgran.md): collision rules, safe dynamics, measured equilibrium and HSS
+properties against the theory, determinism, vmap, checkpoint/resume, bad input."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxgran as jg
+from jaxgran import md
+
+
+def at(n_sigma2, **kw):
+    return jg.Params(**{"alpha": 0.8, **kw}, phi=jg.solid_fraction(n_sigma2))
+
+
+def momentum(s, config):
+    _, v, _ = md.per_particle(s)
+    return np.asarray(jnp.sum(md._masses(s.model, config)[:, None] * v, axis=0))
+
+
+def energy(s, config):
+    _, v, _ = md.per_particle(s)
+    return float(0.5 * jnp.sum(md._masses(s.model, config) * jnp.sum(v**2, -1)))
+
+
+step = jax.jit(md.step, static_argnums=1)
+
+
+def events(s, config, n):
+    return jax.jit(lambda x: jax.lax.fori_loop(0, n, lambda _, y: md.step(y, config), x))(s)
+
+
+def first_collision(p, r, v):
+    """Two gas disks and one tracer in a big box, run to the first collision."""
+    config = md.make_config(p, particles=2, tracers=1, occupancy=0.01)
+    s = md.from_positions(p, config, np.asarray(r, float), np.asarray(v, float))
+    while int(s.collisions_gg + s.collisions_tg) == 0:
+        before = s
+        s = step(s, config)
+    return before, s, config
+
+
+def contact_normal(s, i, j):
+    r = md.positions(s)
+    d = np.asarray(r[j] - r[i])
+    return d / np.linalg.norm(d), np.linalg.norm(d)
+
+
+@pytest.mark.parametrize("alpha", [0.3, 1.0])
+def test_one_gas_collision_eq_1_4(alpha):
+    p = at(0.001, alpha=alpha)
+    delta = float(jg.delta_star(alpha))
+    r = [[10.0, 10.0], [14.0, 10.4], [30.0, 30.0]]
+    v = [[1.0, 0.1], [-1.0, 0.0], [0.0, 0.05]]
+    before, after, config = first_collision(p, r, v)
+    assert int(after.collisions_gg) == 1
+    sigma, dist = contact_normal(after, 0, 1)
+    np.testing.assert_allclose(dist, 1.0, rtol=1e-12)  # at contact, σ = 1
+    _, v0, _ = md.per_particle(before)
+    _, v1, _ = md.per_particle(after)
+    g, g1 = np.asarray(v0[0] - v0[1]), np.asarray(v1[0] - v1[1])
+    assert sigma @ g > 0  # approaching
+    np.testing.assert_allclose(sigma @ g1, -alpha * (sigma @ g) - 2 * delta, rtol=1e-12)
+    np.testing.assert_allclose(momentum(after, config), momentum(before, config), atol=1e-14)
+    if alpha == 1.0:
+        np.testing.assert_allclose(energy(after, config), energy(before, config), rtol=1e-14)
+
+
+def test_one_tracer_collision_eq_2_2_4bis():
+    p = at(0.001, alpha=0.9, alpha0=0.6, size_ratio=2.0, mass_ratio=3.0, lam=2.0)
+    delta0 = 2.0 * float(jg.delta_star(0.9))
+    r = [[10.0, 10.0], [40.0, 40.0], [13.0, 10.7]]  # tracer last
+    v = [[0.5, 0.0], [0.0, 0.1], [-1.0, 0.0]]
+    before, after, config = first_collision(p, r, v)
+    assert int(after.collisions_tg) == 1
+    sigma, dist = contact_normal(after, 2, 0)  # tracer (1) to gas (2)
+    np.testing.assert_allclose(dist, 1.5, rtol=1e-12)  # σ̄ = (σ + σ0)/2
+    _, v0, _ = md.per_particle(before)
+    _, v1, _ = md.per_particle(after)
+    g, g1 = np.asarray(v0[2] - v0[0]), np.asarray(v1[2] - v1[0])
+    assert sigma @ g > 0
+    np.testing.assert_allclose(sigma @ g1, -0.6 * (sigma @ g) - 2 * delta0, rtol=1e-12)
+    np.testing.assert_allclose(momentum(after, config), momentum(before, config), atol=1e-14)
+
+
+@pytest.mark.parametrize("alpha,n_sigma2", [(0.5, 0.4), (1.0, 0.2)])
+def test_no_overlap_and_conservation_over_1e5_events(alpha, n_sigma2):
+    p = at(n_sigma2, alpha=alpha, alpha0=alpha, size_ratio=1.4, mass_ratio=2.0, lam=3.0)
+    config = md.make_config(p, particles=300, tracers=4)
+    s0 = md.init(p, config, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(momentum(s0, config), 0.0, atol=1e-12)
+    s = events(s0, config, 100_000)
+    assert float(md.min_gap(s, config)) > -1e-9  # no overlap beyond round-off
+    assert int(s.overflow) == 0 and int(s.collisions_gg) > 10_000 and int(s.collisions_tg) > 0
+    np.testing.assert_allclose(momentum(s, config), 0.0, atol=1e-10)
+    if alpha == 1.0:  # Δ = Δ0 = 0 at α = 1: elastic
+        np.testing.assert_allclose(energy(s, config), energy(s0, config), rtol=1e-11)
+    else:
+        assert energy(s, config) != pytest.approx(energy(s0, config), rel=1e-3)
+
+
+def test_elastic_pressure_and_collision_frequency_are_enskog():
+    # identical tracers: the pure elastic hard-disk fluid at n σ² = 0.2
+    res, _, _ = md.run(
+        at(0.2, alpha=1.0),
+        particles=400,
+        tracers=4,
+        replicas=4,
+        collision_times=60,
+        equilibration=10,
+        key=2,
+    )
+    r = res[0]
+    phi = jg.solid_fraction(0.2)
+    p_theory = 1 + 2 * phi * float(jg.chi(phi))  # Eq. 1.16 at α = 1, Δ* = 0
+    np.testing.assert_allclose(r["theory_p_star"], p_theory, rtol=1e-12)
+    assert abs(r["p_star"] / p_theory - 1) < 0.02
+    assert abs(r["collision_frequency"] / r["enskog_frequency"] - 1) < 0.03
+    assert r["delta_star"] == 0.0 and r["collisions_tt"] >= 0
+
+
+def test_low_density_delta_star_is_eq_1_17():
+    res, _, _ = md.run(
+        at(0.05, alpha=0.8),
+        particles=400,
+        tracers=4,
+        replicas=4,
+        collision_times=60,
+        equilibration=20,
+        key=5,
+    )
+    r = res[0]
+    assert abs(r["delta_star"] / float(jg.delta_star(0.8)) - 1) < 0.03
+    assert r["theory_delta_star"] == float(jg.delta_star(0.8))
+
+
+def test_same_seed_same_trajectory_and_vmap_equals_separate_runs():
+    p = at(0.2, mass_ratio=2.0, lam=2.0)
+    config = md.make_config(p, particles=120, tracers=2, max_lag=20)
+    keys = jax.random.split(jax.random.PRNGKey(4), 3)
+    batch = jax.vmap(lambda k: md.init(p, config, k))(keys)
+    batch = md._advance_jit(batch, config, 30)
+    for k in range(3):
+        alone = md._advance_jit(md.init(p, config, keys[k]), config, 30)
+        again = md._advance_jit(md.init(p, config, keys[k]), config, 30)
+        for a, b, c in zip(*(jax.tree_util.tree_leaves(x) for x in (alone, again, batch))):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # same seed
+            np.testing.assert_allclose(np.asarray(c)[k], np.asarray(a), rtol=1e-9, atol=1e-9)
+        assert int(alone.collisions_gg) == int(batch.collisions_gg[k]) > 100
+
+
+def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch):
+    p = at(0.2, alpha=0.7, lam=2.0)
+    kw = dict(
+        particles=120,
+        tracers=2,
+        replicas=2,
+        collision_times=8,
+        equilibration=2,
+        chunk_collisions=2,
+        key=3,
+    )
+    full, state_full, _ = md.run(p, **kw)
+    calls = {"n": 0}
+    advance = md._advance_jit
+
+    def interrupted(*args):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return advance(*args)
+
+    path = tmp_path / "ck.pkl"
+    monkeypatch.setattr(md, "_advance_jit", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        md.run(p, checkpoint=path, **kw)
+    monkeypatch.setattr(md, "_advance_jit", advance)
+    resumed, state_resumed, _ = md.run(p, resume=path, **kw)
+    for a, b in zip(*(jax.tree_util.tree_leaves(x) for x in (state_full, state_resumed))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert resumed[0]["D0"] == full[0]["D0"] and np.isfinite(full[0]["D0"])
+
+
+def test_vectorized_over_parameter_points():
+    p = at(0.1, alpha=jnp.array([0.6, 1.0]), lam=jnp.array([4.0, 1.0]))
+    res, _, _ = md.run(p, particles=120, tracers=2, collision_times=4, equilibration=1)
+    assert len(res) == 2 and res[1]["delta_star"] == 0.0 and res[0]["delta_star"] > 0.2
+
+
+@pytest.mark.parametrize(
+    "kw,text",
+    [
+        (dict(particles=1), "particles must be >= 2"),
+        (dict(tracers=0), "tracers must be >= 1"),
+        (dict(collision_times=0), "collision_times must be > 0"),
+        (dict(replicas=0), "replicas must be >= 1"),
+        (dict(p=at(1.0)), "density too high"),
+        (dict(p=at(0.1, size_ratio=4.0)), "density too high"),
+        (dict(p=jg.Params(alpha=0.8, phi=0.0)), r"density n sigma\^2 > 0"),
+        (dict(p=at(0.1, alpha=1.3)), r"alpha must be in \(0, 1\]"),
+        (dict(p=at(0.1, mass_ratio=-1.0)), "mass_ratio must be"),
+    ],
+)
+def test_bad_input(kw, text):
+    kw = dict(kw)
+    p = kw.pop("p", at(0.1))
+    with pytest.raises(ValueError, match=text):
+        md.run(p, **{**dict(particles=100, tracers=2, collision_times=1), **kw})
+
+
+def test_overlapping_positions_are_rejected():
+    p = at(0.001)
+    config = md.make_config(p, particles=2, tracers=1, occupancy=0.01)
+    with pytest.raises(ValueError, match="overlap"):
+        md.from_positions(
+            p, config, np.array([[1.0, 1.0], [1.5, 1.0], [9.0, 9.0]]), np.zeros((3, 2))
+        )
+
+
+def test_md_cli_json_and_seed():
+    from conftest import run_cli
+
+    args = ["md", "--alpha", "0.8", "--lam", "2", "--density", "0.2", "--particles", "120",
+            "--tracers", "2", "--replicas", "2", "--collision-times", "3", "--equilibration",
+            "1", "--seed", "7", "--json"]  # fmt: skip
+    out = run_cli(*args)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    keys = {"D0", "D0_err", "delta_star", "gamma0", "a2", "collisions", "wall_s",
+            "collisions_per_s", "p_star", "collision_frequency", "theory_D0"}  # fmt: skip
+    assert keys <= set(r) and r["collisions"] > 300
+    assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
+
+
+@pytest.mark.parametrize(
+    "args,text",
+    [
+        (["--particles", "1"], "particles must be >= 2"),
+        (["--alpha", "1.5"], "alpha must be in (0, 1]"),
+        (["--density", "3"], "n_sigma2 must be in"),
+        (["--density", "1.0"], "density too high"),
+    ],
+)
+def test_md_cli_bad_input(args, text):
+    from conftest import run_cli
+
+    out = run_cli("md", "--alpha", "0.8", "--density", "0.1", "--particles", "50",
+                  "--tracers", "2", *args)  # fmt: skip
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0], out.stderr
+
+
+def test_float32_runs_without_nan(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import jax, numpy as np, jaxgran as jg; from jaxgran import md\n"
+        "p = jg.Params(alpha=0.7, lam=2.0, phi=jg.solid_fraction(0.2))\n"
+        "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
+        "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50)\n"
+        "assert s.slots.dtype == np.float32, s.slots.dtype\n"
+        "assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree_util.tree_leaves(s)"
+        " if np.asarray(x).dtype.kind == 'f' and x is not s.ev_time)\n"
+        "assert float(md.min_gap(s, c)) > -1e-3 and int(s.collisions_gg) > 100\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
