@@ -7,7 +7,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 ``jax.config.update("jax_enable_x64", True)``.
 """
 
-from . import checks, dsmc, explore, gas, phase, segregation, tracer, transport
+from . import checks, collisions, dsmc, explore, gas, md, phase, segregation, tracer, transport
 from .checks import PHI_MAX
 from .explore import sweep
 from .gas import (
@@ -73,6 +73,7 @@ __all__ = [
     "dimensional",
     "dmu0_dphi",
     "dp_dn",
+    "collisions",
     "dsmc",
     "dp_dT",
     "dpressure_dphi",
@@ -82,6 +83,7 @@ __all__ = [
     "gamma0",
     "gas",
     "KEYS",
+    "md",
     "mu0_excess",
     "nu_D",
     "Params",

@@ -93,7 +93,7 @@ def fit_D0(
     fit of MSD(t) on t ∈ [fit_from·t_max, t_max] (Eq. 5.2b: D_tracer = slope/2d), reduced like
     the theory: D0* = (m0²ν/ρT) D0 with D0 = ρ D_tracer/m0 (Eq. 5.2), ν = nσ√(2T/m), i.e.
     D0* = μ n σ √(2T) D_tracer/T (m = σ = 1). Returns (D0*, its standard error over groups and
-    replicas, lag times, mean MSD)."""
+    replicas, lag times, mean MSD, MSD per group and replica)."""
     L = len(grid.lags)
     count = np.asarray(msd_count).reshape(-1, L)
     per_group = np.asarray(msd_sum).reshape(-1, grid.groups, L)
@@ -104,7 +104,8 @@ def fit_D0(
     slopes = np.polyfit(lag_times[window], per_group[:, window].T, 1)[0]
     d0 = slopes * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T / 4.0)
     err = float(np.std(d0, ddof=1) / math.sqrt(d0.size)) if d0.size > 1 else float("nan")
-    return float(np.mean(d0)), err, lag_times[valid], per_group.mean(axis=0)[valid]
+    curves = per_group[:, valid]
+    return float(np.mean(d0)), err, lag_times[valid], curves.mean(axis=0), curves
 
 
 def drive(
@@ -166,3 +167,35 @@ def _save(path, state, done):
     with open(tmp, "wb") as fh:
         pickle.dump(dict(state=jax.device_get(state), done=done), fh)
     os.replace(tmp, path)
+
+
+def batch_points(p, replicas, collision_times, equilibration):
+    """Check a run's arguments; the parameter point(s) of ``p`` as 1-D NumPy fields."""
+    from .checks import check_params, require
+
+    check_params(p)
+    points = jax.tree_util.tree_map(lambda x: np.atleast_1d(np.asarray(x, dtype=float)), p)
+    n_points = max(np.size(x) for x in jax.tree_util.tree_leaves(points))
+    points = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (n_points,)).copy(), points)
+    require(collision_times, lambda x, xp: x > 0, "collision_times must be > 0")
+    require(equilibration, lambda x, xp: x >= 0, "equilibration must be >= 0")
+    if replicas < 1:
+        raise ValueError(f"replicas must be >= 1, got {replicas}")
+    return points, n_points
+
+
+def initial_states(init, points, n_points, replicas, key):
+    """``init(point, key)`` for every point and replica: a state with axes (points, replicas)."""
+    keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
+    keys = keys.reshape(n_points, replicas, -1)
+    pj = jax.tree_util.tree_map(jnp.asarray, points)
+    return jax.jit(jax.vmap(jax.vmap(init, (None, 0))))(pj, keys)
+
+
+def per_point(state, points, n_points):
+    """(state of point i, its Params with float fields) for each point."""
+    for i in range(n_points):
+        yield (
+            jax.tree_util.tree_map(lambda x, i=i: x[i], state),
+            jax.tree_util.tree_map(lambda x, i=i: float(x[i]), points),
+        )

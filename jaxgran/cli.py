@@ -156,7 +156,7 @@ def _simulate(args, module, label, **options):
         resume=args.resume,
         **options,
     )
-    r = {k: v for k, v in results[0].items() if k not in ("lags", "msd")}
+    r = {k: v for k, v in results[0].items() if k not in ("lags", "msd", "msd_groups")}
     if args.json:
         print(json.dumps(r))
         return
@@ -223,9 +223,9 @@ def build_parser():
     coef.add_argument("--json", action="store_true", help="print one JSON object")
     coef.set_defaults(run=_coefficients)
 
-    from .figures import DSMC_FIGURES, FIGURES
+    from .figures import DSMC_FIGURES, FIGURES, MD_FIGURES
 
-    labels = list(FIGURES) + list(DSMC_FIGURES)
+    labels = list(dict.fromkeys([*FIGURES, *DSMC_FIGURES, *MD_FIGURES]))
     figs = sub.add_parser("figures", help="regenerate the paper's figures (PNG + CSV)")
     figs.add_argument(
         "--only",

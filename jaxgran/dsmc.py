@@ -45,13 +45,16 @@ import numpy as np
 from . import gas, tracer
 from ._simulation import (
     LagGrid,
+    batch_points,
     default_groups,
     drive,
     fit_D0,
+    initial_states,
     kinetic_moments,
     log_lags,
     msd_empty,
     msd_record,
+    per_point,
 )
 from .checks import check_params, require
 from .collisions import collide_gas, collide_tracer
@@ -398,7 +401,7 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     s = jax.device_get(s)
     samples = np.sum(s.samples)
     T = float(np.sum(s.T_sum) / samples)
-    D0, D0_err, lags, msd = fit_D0(
+    D0, D0_err, lags, msd, msd_groups = fit_D0(
         np.asarray(config.lags) * float(np.ravel(s.model.dt)[0]),
         s.msd_sum,
         s.msd_count,
@@ -426,6 +429,7 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         time=float(np.ravel(s.time)[0]),
         lags=lags,
         msd=msd,
+        msd_groups=msd_groups,
     )
 
 
@@ -458,14 +462,7 @@ def run(
     ``resume``: continue from such a file (same arguments), giving results identical to an
     uninterrupted run.
     """
-    check_params(p)
-    points = jax.tree_util.tree_map(lambda x: np.atleast_1d(np.asarray(x, dtype=float)), p)
-    n_points = max(np.size(x) for x in jax.tree_util.tree_leaves(points))
-    points = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (n_points,)).copy(), points)
-    require(collision_times, lambda x, xp: x > 0, "collision_times must be > 0")
-    require(equilibration, lambda x, xp: x >= 0, "equilibration must be >= 0")
-    if replicas < 1:
-        raise ValueError(f"replicas must be >= 1, got {replicas}")
+    points, n_points = batch_points(p, replicas, collision_times, equilibration)
     spc = steps_per_collision
     config = make_config(
         points,
@@ -478,14 +475,9 @@ def run(
     )
     n_equil = int(round(equilibration * spc))
     t0 = time.perf_counter()
-    keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
-    keys = keys.reshape(n_points, replicas, -1)
-    pj = jax.tree_util.tree_map(jnp.asarray, points)
-    state = (
-        None
-        if resume is not None
-        else jax.jit(jax.vmap(jax.vmap(lambda q, k: init(q, config, k), (None, 0))))(pj, keys)
-    )
+    state = None
+    if resume is None:
+        state = initial_states(lambda q, k: init(q, config, k), points, n_points, replicas, key)
     state, wall, processed = drive(
         state,
         lambda s, n: _advance_jit(s, config, n),
@@ -501,9 +493,7 @@ def run(
         t0=t0,
     )
     results = []
-    for i in range(n_points):
-        si = jax.tree_util.tree_map(lambda x, i=i: x[i], state)
-        pi = jax.tree_util.tree_map(lambda x, i=i: float(x[i]), points)
+    for si, pi in per_point(state, points, n_points):
         r = measure(si, config)
         r.update(
             theory_D0=float(D0_theory(pi)),

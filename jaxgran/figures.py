@@ -457,16 +457,21 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
 
 def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
     """Fig. simcaseIII: D0*(α)/D0*(1) against nσ² for ω = μ = 1, α = α0 = 0.4, λ = 4: the
-    theory line (density independent) and MD points."""
+    theory line (density independent) and MD points. The inelastic point runs 4× the default
+    replicas; the elastic reference (Δ = 0: its tracers are mechanically gas particles, so
+    many of them do not perturb the gas) runs with N/10 tracers."""
     from .gas import solid_fraction
     from .transport import D0
 
     label = "fig.simcaseIII"
+    kw = {**MD_RUN, **run_kw}
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in (0.4, 1.0)]
     rows = []
     for n in MD_DENSITIES_III:
-        res = _simulate("MD", points, n, **run_kw)
-        rows += _point_rows(label, "MD", n, points, res, lambda q: 1)[:1]
+        (inelastic,) = _simulate("MD", points[:1], n, **{**kw, "replicas": 4 * kw["replicas"]})
+        ref_kw = {**kw, "tracers": max(kw["tracers"], kw["particles"] // 10)}
+        (elastic,) = _simulate("MD", points[1:], n, **ref_kw)
+        rows += _point_rows(label, "MD", n, points, [inelastic, elastic], lambda q: 1)[:1]
     n_line = np.linspace(0.0, max(MD_DENSITIES_III), 41)
 
     def ratio(n):
@@ -496,7 +501,8 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     """Tracer MSD at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8 (log–log): the ballistic
     line ⟨v0²⟩t² (dotted), the final diffusive line 4Dt (dashed, from the fitted D0*) and,
     if ``transient``, the line 4D_transient t fitted on 2τ ≤ t ≤ 10τ (dash-dotted), drawn
-    where it differs from the final one by more than 5%."""
+    where it differs from the final slope (fitted on the same long-time window as D0*) by more
+    than 5% and more than twice the combined standard error over tracer groups and replicas."""
     n_sigma2, alphas = 0.4, (0.2, 0.5, 0.8)
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in alphas]
     res = _simulate(method, points, n_sigma2, **run_kw)
@@ -512,16 +518,24 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
         D = r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))  # back from D0* to D_tracer
         late = t > 5 * tau
         ax.loglog(t[late], 4 * D * t[late], "--", color=color, lw=1)
-        D_tr = float("nan")
+        D_tr = D_tr_err = D_err = float("nan")
         window = (t >= 2 * tau) & (t <= 10 * tau)
+        final = t >= 0.2 * t.max()  # the window of the D0* fit
         if transient and window.sum() >= 3:
-            D_tr = np.polyfit(t[window], msd[window], 1)[0] / 4
-            if abs(D_tr / D - 1) > 0.05:
+            groups = r["msd_groups"]  # per tracer group and replica: the spread gives errors
+            fits = {
+                "transient": np.polyfit(t[window], groups[:, window].T, 1)[0] / 4,
+                "final": np.polyfit(t[final], groups[:, final].T, 1)[0] / 4,
+            }
+            se = {k: np.std(v, ddof=1) / np.sqrt(v.size) for k, v in fits.items()}
+            D_tr, D_tr_err, D_err = float(np.mean(fits["transient"])), se["transient"], se["final"]
+            if abs(D_tr - D) > max(0.05 * D, 2 * math.hypot(D_tr_err, D_err)):
                 mid = (t > tau) & (t < 30 * tau)
                 ax.loglog(t[mid], 4 * D_tr * t[mid], "-.", color=color, lw=1)
         rows += [
             dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, msd=mi,
-                 ballistic=v2 * ti**2, diffusive=4 * D * ti, D_final=D, D_transient=D_tr)
+                 ballistic=v2 * ti**2, diffusive=4 * D * ti, D_final=D, D_final_err=D_err,
+                 D_transient=D_tr, D_transient_err=D_tr_err)
             for ti, mi in zip(t, msd)
         ]  # fmt: skip
     ax.set_xlabel(r"$t$ (units $\sigma\sqrt{m/2T}$)")
@@ -537,7 +551,7 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
 def fig_msd(out="figures", **run_kw):
     """Fig. MSD (MD): ballistic, then at high density and low α a transient diffusive regime,
     then the final one."""
-    kw = {"collision_times": 300.0, **run_kw}
+    kw = {"collision_times": 300.0, "replicas": 16, **run_kw}
     title = r"MD, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
     return _msd_figure(out, "fig.MSD", "MD", title, True, **kw)
 

@@ -2,7 +2,6 @@
 properties against the theory, determinism, vmap, checkpoint/resume, bad input."""
 
 import json
-import math
 
 import jax
 import jax.numpy as jnp
@@ -272,3 +271,32 @@ def test_float32_runs_without_nan(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from jaxgran import figures
+
+    tiny = dict(particles=200, tracers=1, replicas=2, collision_times=6, equilibration=1)
+    monkeypatch.setattr(figures, "MD_DENSITIES_I", (0.1,))
+    monkeypatch.setattr(figures, "MD_DENSITIES_III", (0.1, 0.2))
+    # an earlier DSMC run of fig.simcaseI: its rows are kept when only MD is rerun
+    figures.fig_simcaseI(str(tmp_path), methods=("DSMC",), particles=100, tracers=8,
+                         replicas=1, collision_times=2, equilibration=1)  # fmt: skip
+    figures.fig_simcaseI(str(tmp_path), methods=("MD",), **tiny)
+    figures.fig_simcaseIII(str(tmp_path), **tiny)
+    figures.fig_msd(str(tmp_path), **{**tiny, "collision_times": 12})
+    for label in ("fig.simcaseI", "fig.simcaseIII", "fig.MSD"):
+        assert (tmp_path / f"{label}.png").stat().st_size > 1000
+    one = pd.read_csv(tmp_path / "fig.simcaseI.csv")
+    assert sorted(one.method.unique()) == ["DSMC", "MD"] and len(one) == 36
+    for r in one.itertuples():
+        p = jg.Params(alpha=r.alpha, lam=r.lam, phi=jg.solid_fraction(r.n_sigma2))
+        np.testing.assert_allclose(r.theory_D0, jg.D0(p), rtol=1e-12)
+        ref = one[(one.method == r.method) & (one.lam == r.lam) & (one.alpha == 1.0)].iloc[0]
+        np.testing.assert_allclose(r.ratio, r.D0 / ref.D0, rtol=1e-12)
+    three = pd.read_csv(tmp_path / "fig.simcaseIII.csv")
+    assert list(three.n_sigma2) == [0.1, 0.2] and (three.alpha == 0.4).all()
+    msd = pd.read_csv(tmp_path / "fig.MSD.csv")
+    assert sorted(msd.alpha.unique()) == [0.2, 0.5, 0.8] and (msd.msd > 0).all()
