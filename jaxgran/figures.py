@@ -389,7 +389,8 @@ def _draw_points(ax, rows, x, y, yerr, color, label_fmt):
 def fig_simcaseI(out="figures", methods=("DSMC",), **run_kw):
     """Fig. simcaseI: D0*(α)/D0*(1) for ω = μ = 1, α = α0, λ = 0.5 (blue) and 4 (red):
     theory lines, DSMC points (filled, nσ² = 0.1: the ratio does not depend on density in
-    DSMC) and MD points (open: nσ² = 0.05 ×, 0.1 ○, 0.2 △, 0.4 □)."""
+    DSMC) and MD points (open: nσ² = 0.05 ×, 0.1 ○, 0.2 △, 0.4 □; the elastic reference is
+    shared by both λ in MD)."""
     label = "fig.simcaseI"
     points = [dict(alpha=a, alpha0=a, lam=lam) for lam in (0.5, 4.0) for a in SIMCASE_I_ALPHAS]
 
@@ -397,10 +398,22 @@ def fig_simcaseI(out="figures", methods=("DSMC",), **run_kw):
         return next(k for k, x in enumerate(points) if x["lam"] == q["lam"] and x["alpha"] == 1)
 
     rows = _kept_rows(out, label, methods)
-    for method in methods:
-        for n in (0.1,) if method == "DSMC" else MD_DENSITIES_I:
-            res = _simulate(method, points, n, **run_kw)
-            rows += _point_rows(label, method, n, points, res, ref)
+    if "DSMC" in methods:
+        res = _simulate("DSMC", points, 0.1, **run_kw)
+        rows += _point_rows(label, "DSMC", 0.1, points, res, ref)
+    if "MD" in methods:
+        # λ = 0.5 tracers take energy out of the gas rather than in: N/50 of them do not disturb
+        # it, and their α = 1 point (Δ = Δ0 = 0, the same system for both λ) is the reference
+        # of both series. The λ = 4 points keep the few tracers of MD_RUN.
+        kw = {**MD_RUN, **run_kw}
+        many = {**kw, "tracers": max(kw["tracers"], kw["particles"] // 50)}
+        low = [q for q in points if q["lam"] == 0.5]
+        high = [q for q in points if q["lam"] == 4.0 and q["alpha"] < 1]
+        for n in MD_DENSITIES_I:
+            res = _simulate("MD", low, n, **many) + _simulate("MD", high, n, **kw)
+            pts = low + high
+            elastic = next(k for k, q in enumerate(pts) if q["alpha"] == 1)
+            rows += _point_rows(label, "MD", n, pts, res, lambda q, e=elastic: e)
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     for lam, color in ((0.5, "tab:blue"), (4.0, "tab:red")):
         _, c = _alpha_curves(Params(lam=lam))

@@ -290,11 +290,12 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     for label in ("fig.simcaseI", "fig.simcaseIII", "fig.MSD"):
         assert (tmp_path / f"{label}.png").stat().st_size > 1000
     one = pd.read_csv(tmp_path / "fig.simcaseI.csv")
-    assert sorted(one.method.unique()) == ["DSMC", "MD"] and len(one) == 36
+    assert sorted(one.method.unique()) == ["DSMC", "MD"] and len(one) == 18 + 17
     for r in one.itertuples():
         p = jg.Params(alpha=r.alpha, lam=r.lam, phi=jg.solid_fraction(r.n_sigma2))
         np.testing.assert_allclose(r.theory_D0, jg.D0(p), rtol=1e-12)
-        ref = one[(one.method == r.method) & (one.lam == r.lam) & (one.alpha == 1.0)].iloc[0]
+        same = (one.method == r.method) & (one.alpha == 1.0)  # MD: one elastic reference
+        ref = one[same & ((one.lam == r.lam) | (one.method == "MD"))].iloc[0]
         np.testing.assert_allclose(r.ratio, r.D0 / ref.D0, rtol=1e-12)
     three = pd.read_csv(tmp_path / "fig.simcaseIII.csv")
     assert list(three.n_sigma2) == [0.1, 0.2] and (three.alpha == 0.4).all()
