@@ -271,7 +271,7 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False
 # ------------------------------------------------------------------ simulation figures (Sec. 6)
 DSMC_RUN = dict(particles=4000, tracers=400, replicas=4, collision_times=200.0, equilibration=20.0)
 # MD: few tracers (they kick the gas, and at λ = 4 each of their collisions injects ~λ² times
-# the energy of a gas one), N = 2000 to fit the figures in ~20 minutes of this CPU.
+# the energy of a gas one), N = 2000 to fit the figures in ~40 minutes of this CPU.
 MD_RUN = dict(particles=2000, tracers=4, replicas=4, collision_times=150.0, equilibration=20.0)
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
@@ -447,9 +447,9 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
     ]
     rows = _kept_rows(out, label, methods)
     for method in methods:
-        rows += _point_rows(
-            label, method, n_sigma2, points, _simulate(method, points, n_sigma2, **run_kw)
-        )
+        kw = {"replicas": 4 * MD_RUN["replicas"]} if method == "MD" else {}  # MD: few tracers
+        res = _simulate(method, points, n_sigma2, **{**kw, **run_kw})
+        rows += _point_rows(label, method, n_sigma2, points, res)
     w_line = np.linspace(SIMCASE_II_OMEGAS[0], SIMCASE_II_OMEGAS[-1], 101)
     line = jax.vmap(
         lambda w: D0(

@@ -26,6 +26,12 @@ sampling time do a no-op event), so the loop never copies whole states. Every
 1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
 (the same lag grid and time origins as the DSMC), with the gas and tracer temperatures, the
 kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure.
+
+Particle data (x, y, vx, vy, t_ref) live in the cell slots, so that a prediction reads 9
+contiguous blocks; :func:`per_particle` and :func:`positions` give per-particle arrays.
+Bad input: :func:`make_config` and :func:`run` check the parameters (``ValueError`` naming the
+parameter and its range, a density whose lattice start does not fit, too small a box, N < 2);
+``init``, ``step`` and ``advance`` are traceable and check nothing (build the config first).
 """
 
 from __future__ import annotations
