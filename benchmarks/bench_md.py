@@ -6,7 +6,8 @@ sequential reference of the same algorithm (the same cell slots, per-particle ea
 with stale-event detection, two-level minimum) compiled with numba, started from the same
 state. Each configuration runs in its own subprocess so that its peak memory (max RSS) is its
 own; compilation is excluded from the rates (a warm-up chunk runs first). Ratios are against
-the numba reference of the same run.
+the numba reference of the same run. The largest ensemble also runs sharded over one XLA host
+device per core (as the CLI does).
 
 Usage: python benchmarks/bench_md.py [--samples 100] [--replicas 1 64] [--densities 0.1 0.4]
 Needs numba (benchmark-only): pip install numba
@@ -14,6 +15,7 @@ Needs numba (benchmark-only): pip install numba
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -212,17 +214,24 @@ def main():
         return child(k, int(r), float(n), int(s))
     print(f"event-driven MD, N = {N} gas disks + {N0} tracers, alpha = {ALPHA}, lambda = {LAM}")
 
-    def spawn(kind, r, n):
+    cores = os.cpu_count() or 1
+
+    def spawn(kind, r, n, devices=1):
         cmd = [sys.executable, __file__, "--child", kind, str(r), str(n), str(args.samples)]
-        return json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+        return json.loads(out.stdout)
 
     for n in args.densities:
         base = None
-        for kind, r in [("numba", 1)] + [("jax", r) for r in sorted(args.replicas)]:
-            out = spawn(kind, r, n)
+        runs = [("numba", 1, 1)] + [("jax", r, 1) for r in sorted(args.replicas)]
+        runs += [("jax", max(args.replicas), cores)] if cores > 1 else []
+        for kind, r, devices in runs:
+            out = spawn(kind, r, n, devices)
             rate, ev = out["collisions"] / out["wall_s"], out["events"] / out["wall_s"]
             base = base or rate
             name = "numba sequential" if kind == "numba" else f"jaxgran, {r:>3} replica(s)"
+            name += f" on {devices} host devices" if devices > 1 else ""
             print(
                 f"n sigma^2 = {n:g}, {name}: {rate:>10,.0f} collisions/s ({ev:,.0f} events/s; "
                 f"{out['collisions']:,} collisions in {out['wall_s']:.2f} s), "

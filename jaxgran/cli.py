@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 DESCRIPTIONS = {
@@ -299,7 +300,17 @@ def _join_negative_values(argv):
     return out
 
 
+def _use_all_cores():
+    """One XLA host device per CPU core (the MD runs its replicas and the sweeps their chunks
+    across them), unless XLA_FLAGS already says how many; no effect once JAX has started."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        count = f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
+        os.environ["XLA_FLAGS"] = f"{flags} {count}".strip()
+
+
 def main(argv=None):
+    _use_all_cores()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(_join_negative_values(argv))
     import jax

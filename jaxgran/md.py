@@ -37,6 +37,7 @@ parameter and its range, a density whose lattice start does not fit, too small a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -616,11 +617,8 @@ def _flatten(s: State):
     return flat, batch
 
 
-def advance(s: State, config: Config, n_samples: int) -> State:
-    """Run ``n_samples`` sampling intervals (states with any leading batch axes: replicas,
-    parameter points), then synchronise the clocks. Each interval processes, in lockstep over
-    the batch, every event before its end, then samples the observables."""
-    flat, batch = _flatten(s)
+def _advance_flat(flat: State, config: Config, n_samples: int) -> State:
+    """:func:`advance` on states with one batch axis, on one device."""
     event = jax.vmap(lambda x, ts: _event(x, config, ts))
     observe = jax.vmap(lambda x, ts: _observe(x, config, ts))
 
@@ -636,7 +634,25 @@ def advance(s: State, config: Config, n_samples: int) -> State:
         return observe(x, t_stop)
 
     flat = jax.lax.fori_loop(0, n_samples, interval, flat)
-    flat = jax.vmap(lambda x: _sync(x, n_samples * x.model.dt_sample))(flat)
+    return jax.vmap(lambda x: _sync(x, n_samples * x.model.dt_sample))(flat)
+
+
+def advance(s: State, config: Config, n_samples: int) -> State:
+    """Run ``n_samples`` sampling intervals (states with any leading batch axes: replicas,
+    parameter points), then synchronise the clocks. Each interval processes, in lockstep over
+    the batch, every event before its end, then samples the observables. With several local
+    devices (e.g. ``--xla_force_host_platform_device_count``, which the CLI sets to the CPU
+    count) and a batch they divide, each device runs its share with its own loop
+    (``shard_map``: no communication)."""
+    flat, batch = _flatten(s)
+    devices = jax.local_devices()
+    size = flat.clock.shape[0]
+    run = functools.partial(_advance_flat, config=config, n_samples=n_samples)
+    if len(devices) > 1 and size % len(devices) == 0:
+        mesh = jax.sharding.Mesh(np.array(devices), ("replica",))
+        spec = jax.sharding.PartitionSpec("replica")
+        run = jax.shard_map(run, mesh=mesh, in_specs=spec, out_specs=spec)
+    flat = run(flat)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
 
 
