@@ -108,6 +108,79 @@ def fit_D0(
     return float(np.mean(d0)), err, lag_times[valid], curves.mean(axis=0), curves
 
 
+def common_observables(s, config, tick, fit_from=0.2) -> dict:
+    """What :func:`jaxgran.dsmc.measure` and :func:`jaxgran.md.measure` read alike from a state
+    (one replica, or leading batch axes reduced over): D0* ± error from the MSD
+    (:func:`fit_D0`; ``tick`` is the time between observations), T, γ0 = T0/T, Δ* = Δ/√(2T),
+    a2, the observed time, the MSD curves."""
+    samples = np.sum(s.samples)
+    T = float(np.sum(s.T_sum) / samples)
+    D0, D0_err, lags, msd, msd_groups = fit_D0(
+        np.asarray(config.lags) * float(np.ravel(tick)[0]),
+        s.msd_sum,
+        s.msd_count,
+        config,
+        config.tracers,
+        T=T,
+        mass_ratio=float(np.ravel(s.model.mass_ratio)[0]),
+        n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
+        fit_from=fit_from,
+    )
+    return dict(
+        D0=D0,
+        D0_err=D0_err,
+        T=T,
+        gamma0=float(np.sum(s.T0_sum) / samples) / T,
+        delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
+        a2=float(np.sum(s.a2_sum) / samples),
+        time=float(np.ravel(s.time)[0]),
+        lags=lags,
+        msd=msd,
+        msd_groups=msd_groups,
+    )
+
+
+def simulate(config, points, n_points, *, init, advance, fresh, collisions, label, ticks_per_tau,
+             replicas, key, equilibration, collision_times, chunk_collisions, checkpoint, resume,
+             progress):  # fmt: skip
+    """The driver both ``run`` functions share: ``init(point, key)`` for every point and replica
+    (unless resuming), then :func:`drive` with the lengths in mean free times τ
+    (``ticks_per_tau`` observation ticks each). Returns (state, wall seconds including
+    compilation, collisions processed)."""
+    t0 = time.perf_counter()
+    state = None if resume is not None else initial_states(init, points, n_points, replicas, key)
+    n_equil = int(round(equilibration * ticks_per_tau))
+    return drive(
+        state,
+        advance,
+        fresh,
+        n_equil=n_equil,
+        n_total=n_equil + int(round(collision_times * ticks_per_tau)),
+        chunk=max(1, int(round(chunk_collisions * ticks_per_tau))),
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=progress,
+        collisions=collisions,
+        label=label,
+        t0=t0,
+    )
+
+
+def results(state, points, n_points, measure, wall, processed, extra=None):
+    """Per point: ``measure(state of the point)`` plus ``theory_D0`` (first Sonine, Eq. 4.4),
+    ``extra(point)``, ``wall_s`` and ``collisions_per_s`` (every collision of the run, all points
+    and replicas, equilibration included, over the wall time including compilation)."""
+    from .transport import D0
+
+    out = []
+    for si, pi in per_point(state, points, n_points):
+        r = measure(si)
+        r.update(theory_D0=float(D0(pi)), **(extra(pi) if extra else {}))
+        r.update(wall_s=wall, collisions_per_s=processed / wall)
+        out.append(r)
+    return out
+
+
 def drive(
     state,
     advance,

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from dataclasses import dataclass
 
 import jax
@@ -46,20 +45,18 @@ from . import gas, tracer
 from ._simulation import (
     LagGrid,
     batch_points,
+    common_observables,
     default_groups,
-    drive,
-    fit_D0,
-    initial_states,
     kinetic_moments,
     log_lags,
     msd_empty,
     msd_record,
-    per_point,
+    results,
+    simulate,
 )
 from .checks import check_params, require
 from .collisions import collide_gas, collide_tracer
 from .params import Params
-from .transport import D0 as D0_theory
 
 __all__ = ["Config", "Model", "State", "init", "make_config", "measure", "run", "step"]
 
@@ -399,26 +396,8 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     Eqs. 5.2, 5.2b, reduced like the theory); the error bar is the standard error over
     tracer groups (and replicas)."""
     s = jax.device_get(s)
-    samples = np.sum(s.samples)
-    T = float(np.sum(s.T_sum) / samples)
-    D0, D0_err, lags, msd, msd_groups = fit_D0(
-        np.asarray(config.lags) * float(np.ravel(s.model.dt)[0]),
-        s.msd_sum,
-        s.msd_count,
-        config,
-        config.tracers,
-        T=T,
-        mass_ratio=float(np.ravel(s.model.mass_ratio)[0]),
-        n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
-        fit_from=fit_from,
-    )
     return dict(
-        D0=D0,
-        D0_err=D0_err,
-        T=T,
-        gamma0=float(np.sum(s.T0_sum) / samples) / T,
-        delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
-        a2=float(np.sum(s.a2_sum) / samples),
+        **common_observables(s, config, s.model.dt, fit_from),
         collisions=int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
         collisions_gg=int(np.sum(s.collisions_gg)),
         collisions_tg=int(np.sum(s.collisions_tg)),
@@ -426,10 +405,6 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         * float(np.sum(s.collisions_gg))
         / (config.particles * float(np.sum(s.time))),
         violations=int(np.sum(s.violations)),
-        time=float(np.ravel(s.time)[0]),
-        lags=lags,
-        msd=msd,
-        msd_groups=msd_groups,
     )
 
 
@@ -473,32 +448,24 @@ def run(
         max_lag=int(collision_times * steps_per_collision / 2),
         lags=lags,
     )
-    n_equil = int(round(equilibration * spc))
-    t0 = time.perf_counter()
-    state = None
-    if resume is None:
-        state = initial_states(lambda q, k: init(q, config, k), points, n_points, replicas, key)
-    state, wall, processed = drive(
-        state,
-        lambda s, n: _advance_jit(s, config, n),
-        lambda s: _fresh_jit(s, config),
-        n_equil=n_equil,
-        n_total=n_equil + int(round(collision_times * spc)),
-        chunk=max(1, int(round(chunk_collisions * spc))),
+    state, wall, processed = simulate(
+        config,
+        points,
+        n_points,
+        init=lambda q, k: init(q, config, k),
+        advance=lambda s, n: _advance_jit(s, config, n),
+        fresh=lambda s: _fresh_jit(s, config),
+        collisions=lambda s: int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
+        label="dsmc (steps)",
+        ticks_per_tau=spc,
+        replicas=replicas,
+        key=key,
+        equilibration=equilibration,
+        collision_times=collision_times,
+        chunk_collisions=chunk_collisions,
         checkpoint=checkpoint,
         resume=resume,
         progress=progress,
-        collisions=lambda s: int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
-        label="dsmc (steps)",
-        t0=t0,
     )
-    results = []
-    for si, pi in per_point(state, points, n_points):
-        r = measure(si, config)
-        r.update(
-            theory_D0=float(D0_theory(pi)),
-            wall_s=wall,
-            collisions_per_s=processed / wall,  # all points and replicas, compile included
-        )
-        results.append(r)
-    return results, state, config
+    out = results(state, points, n_points, lambda si: measure(si, config), wall, processed)
+    return out, state, config

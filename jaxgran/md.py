@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import time
 from dataclasses import dataclass
 
 import jax
@@ -50,20 +49,18 @@ from . import gas, tracer
 from ._simulation import (
     LagGrid,
     batch_points,
+    common_observables,
     default_groups,
-    drive,
-    fit_D0,
-    initial_states,
     kinetic_moments,
     log_lags,
     msd_empty,
     msd_record,
-    per_point,
+    results,
+    simulate,
 )
 from .checks import check_params, require
 from .collisions import collide_tracer
 from .params import Params
-from .transport import D0 as D0_theory
 
 __all__ = [
     "Config",
@@ -617,6 +614,10 @@ def _flatten(s: State):
     return flat, batch
 
 
+def _unflatten(flat: State, batch) -> State:
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+
+
 def _advance_flat(flat: State, config: Config, n_samples: int) -> State:
     """:func:`advance` on states with one batch axis, on one device."""
     event = jax.vmap(lambda x, ts: _event(x, config, ts))
@@ -652,8 +653,7 @@ def advance(s: State, config: Config, n_samples: int) -> State:
         mesh = jax.sharding.Mesh(np.array(devices), ("replica",))
         spec = jax.sharding.PartitionSpec("replica")
         run = jax.shard_map(run, mesh=mesh, in_specs=spec, out_specs=spec)
-    flat = run(flat)
-    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+    return _unflatten(run(flat), batch)
 
 
 _advance_jit = jax.jit(advance, static_argnums=(1, 2))
@@ -661,8 +661,7 @@ _advance_jit = jax.jit(advance, static_argnums=(1, 2))
 
 def _fresh_batched(s: State, config: Config) -> State:
     flat, batch = _flatten(s)
-    flat = jax.vmap(lambda x: _fresh_observables(x, config))(flat)
-    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+    return _unflatten(jax.vmap(lambda x: _fresh_observables(x, config))(flat), batch)
 
 
 _fresh_jit = jax.jit(_fresh_batched, static_argnums=1)
@@ -688,30 +687,13 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     p* = P/(n_tot T_mix) = 1 + W/(2 t P T_mix) from the virial W = Σ r_ij·Δp_i (d = 2,
     n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*)."""
     s = jax.device_get(s)
-    samples = float(np.sum(s.samples))
-    T = float(np.sum(s.T_sum)) / samples
-    Tmix = float(np.sum(s.Tmix_sum)) / samples
+    common = common_observables(s, config, s.model.dt_sample, fit_from)
+    T, n = common["T"], float(np.ravel(s.model.n_sigma2)[0])
+    Tmix = float(np.sum(s.Tmix_sum) / np.sum(s.samples))
     t_total = float(np.sum(s.time))
-    n = float(np.ravel(s.model.n_sigma2)[0])
-    D0, D0_err, lags, msd, msd_groups = fit_D0(
-        np.asarray(config.lags) * float(np.ravel(s.model.dt_sample)[0]),
-        s.msd_sum,
-        s.msd_count,
-        config,
-        config.tracers,
-        T=T,
-        mass_ratio=float(np.ravel(s.model.mass_ratio)[0]),
-        n_sigma2=n,
-        fit_from=fit_from,
-    )
     gg, tg, tt = (int(np.sum(x)) for x in (s.collisions_gg, s.collisions_tg, s.collisions_tt))
     return dict(
-        D0=D0,
-        D0_err=D0_err,
-        T=T,
-        gamma0=float(np.sum(s.T0_sum)) / samples / T,
-        delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
-        a2=float(np.sum(s.a2_sum)) / samples,
+        **common,
         collisions=gg + tg + tt,
         collisions_gg=gg,
         collisions_tg=tg,
@@ -723,10 +705,6 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         p_star=1.0 + float(np.sum(s.virial)) / (2.0 * t_total * config.total * Tmix),
         overflow=int(np.sum(s.overflow)),
         stalls=int(np.sum(s.stalls)),
-        time=float(np.ravel(s.time)[0]),
-        lags=lags,
-        msd=msd,
-        msd_groups=msd_groups,
     )
 
 
@@ -767,26 +745,26 @@ def run(
         lags=lags,
         occupancy=occupancy,
     )
-    n_equil = int(round(equilibration * spc))
-    t0 = time.perf_counter()
-    state = None
-    if resume is None:
-        state = initial_states(lambda q, k: init(q, config, k), points, n_points, replicas, key)
-    state, wall, processed = drive(
-        state,
-        lambda s, n: _advance_jit(s, config, n),
-        lambda s: _fresh_jit(s, config),
-        n_equil=n_equil,
-        n_total=n_equil + int(round(collision_times * spc)),
-        chunk=max(1, int(round(chunk_collisions * spc))),
-        checkpoint=checkpoint,
-        resume=resume,
-        progress=progress,
+    state, wall, processed = simulate(
+        config,
+        points,
+        n_points,
+        init=lambda q, k: init(q, config, k),
+        advance=lambda s, n: _advance_jit(s, config, n),
+        fresh=lambda s: _fresh_jit(s, config),
         collisions=lambda s: int(
             np.sum(s.collisions_gg) + np.sum(s.collisions_tg) + np.sum(s.collisions_tt)
         ),
         label="md (samples)",
-        t0=t0,
+        ticks_per_tau=spc,
+        replicas=replicas,
+        key=key,
+        equilibration=equilibration,
+        collision_times=collision_times,
+        chunk_collisions=chunk_collisions,
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=progress,
     )
     if int(np.sum(state.overflow)) or int(np.sum(state.stalls)):
         raise RuntimeError(
@@ -794,15 +772,13 @@ def run(
             f"capacity={config.capacity} via make_config), {int(np.sum(state.stalls))} "
             f"interval(s) past max_events={config.max_events}"
         )
-    results = []
-    for si, pi in per_point(state, points, n_points):
-        r = measure(si, config)
-        r.update(
-            theory_D0=float(D0_theory(pi)),
-            theory_p_star=float(gas.pressure(pi.alpha, gas.delta_star(pi.alpha), pi.phi)),
-            theory_delta_star=float(gas.delta_star(pi.alpha)),
-            wall_s=wall,
-            collisions_per_s=processed / wall,
+
+    def theory(pi):
+        ds = gas.delta_star(pi.alpha)
+        return dict(
+            theory_p_star=float(gas.pressure(pi.alpha, ds, pi.phi)),  # Eq. 1.16
+            theory_delta_star=float(ds),  # Eq. 1.17
         )
-        results.append(r)
-    return results, state, config
+
+    out = results(state, points, n_points, lambda si: measure(si, config), wall, processed, theory)
+    return out, state, config

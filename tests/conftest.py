@@ -25,3 +25,25 @@ def mixture(request):
 def run_cli(*args):
     """``python -m jaxgran ARGS`` in a subprocess (as a user would run it)."""
     return subprocess.run([sys.executable, "-m", "jaxgran", *args], capture_output=True, text=True)
+
+
+def interrupted_and_resumed(module, p, kw, path, monkeypatch, interrupt_at):
+    """``module.run(p, **kw)`` straight through, and again with a checkpoint at ``path``,
+    interrupted (KeyboardInterrupt) in its ``interrupt_at``-th chunk, then resumed from it.
+    Returns ((results, state) uninterrupted, (results, state) resumed)."""
+    full, state_full, _ = module.run(p, **kw)
+    calls = {"n": 0}
+    advance = module._advance_jit
+
+    def interrupted(*args):
+        calls["n"] += 1
+        if calls["n"] == interrupt_at:
+            raise KeyboardInterrupt
+        return advance(*args)
+
+    monkeypatch.setattr(module, "_advance_jit", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        module.run(p, checkpoint=path, **kw)
+    monkeypatch.setattr(module, "_advance_jit", advance)
+    resumed, state_resumed, _ = module.run(p, resume=path, **kw)
+    return (full, state_full), (resumed, state_resumed)

@@ -187,22 +187,11 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch)
         chunk_collisions=4,
         key=3,
     )
-    full, state_full, _ = dsmc.run(p, **kw)
-    calls = {"n": 0}
-    advance = dsmc._advance_jit
+    from conftest import interrupted_and_resumed
 
-    def interrupted(*args):
-        calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
-        return advance(*args)
-
-    path = tmp_path / "ck.pkl"
-    monkeypatch.setattr(dsmc, "_advance_jit", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        dsmc.run(p, checkpoint=path, **kw)
-    monkeypatch.setattr(dsmc, "_advance_jit", advance)
-    resumed, state_resumed, _ = dsmc.run(p, resume=path, **kw)
+    (full, state_full), (resumed, state_resumed) = interrupted_and_resumed(
+        dsmc, p, kw, tmp_path / "ck.pkl", monkeypatch, interrupt_at=4
+    )
     for a, b in zip(
         jax.tree_util.tree_leaves(state_full), jax.tree_util.tree_leaves(state_resumed)
     ):

@@ -163,22 +163,11 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch)
         chunk_collisions=2,
         key=3,
     )
-    full, state_full, _ = md.run(p, **kw)
-    calls = {"n": 0}
-    advance = md._advance_jit
+    from conftest import interrupted_and_resumed
 
-    def interrupted(*args):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise KeyboardInterrupt
-        return advance(*args)
-
-    path = tmp_path / "ck.pkl"
-    monkeypatch.setattr(md, "_advance_jit", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        md.run(p, checkpoint=path, **kw)
-    monkeypatch.setattr(md, "_advance_jit", advance)
-    resumed, state_resumed, _ = md.run(p, resume=path, **kw)
+    (full, state_full), (resumed, state_resumed) = interrupted_and_resumed(
+        md, p, kw, tmp_path / "ck.pkl", monkeypatch, interrupt_at=3
+    )
     for a, b in zip(*(jax.tree_util.tree_leaves(x) for x in (state_full, state_resumed))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert resumed[0]["D0"] == full[0]["D0"] and np.isfinite(full[0]["D0"])
