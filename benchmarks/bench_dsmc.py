@@ -1,10 +1,12 @@
 """Benchmark: DSMC collisions per second (gas–gas plus tracer–gas), N = 4000, 400 tracers.
 
 jaxgran's vectorized DSMC (1, 8 and 64 replicas in one compiled call) against a sequential
-reference of the same algorithm (majorant candidates, exact σ̂ sampling, collisions applied
+reference of the same algorithm (no-time-counter candidate counts at the majorant, speed
+bounds tracked and recomputed once per mean free time, exact σ̂ sampling, collisions applied
 one by one) compiled with numba, in the same run. Each configuration runs in its own
 subprocess so that its peak memory (max RSS) is its own. Compilation is excluded from the
-rates (a warm-up chunk runs first).
+rates (warm-up chunks run first). The largest ensemble also runs sharded over one XLA host
+device per core (as the CLI does).
 
 Usage: python benchmarks/bench_dsmc.py [--steps 500] [--replicas 1 8 64]
 Needs numba (benchmark-only): pip install numba
@@ -13,6 +15,7 @@ Needs numba (benchmark-only): pip install numba
 import argparse
 import json
 import math
+import os
 import resource
 import subprocess
 import sys
@@ -37,12 +40,13 @@ def jax_worker(replicas, steps):
     cfg = dsmc.make_config(pts, particles=N, tracers=N0, max_lag=5000)
     keys = jax.random.split(jax.random.PRNGKey(0), replicas).reshape(1, replicas, -1)
     state = jax.jit(jax.vmap(jax.vmap(lambda q, k: dsmc.init(q, cfg, k), (None, 0))))(pts, keys)
-    state = dsmc._advance_jit(state, cfg, steps)  # compile + warm up
-    jax.block_until_ready(state.v)
+    for _ in range(2):  # compile + warm up (the second call sees the sharded output)
+        state = dsmc._advance_jit(state, cfg, steps)
+    jax.block_until_ready(state.vel)
     c0 = int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
     t0 = time.perf_counter()
     state = dsmc._advance_jit(state, cfg, steps)
-    jax.block_until_ready(state.v)
+    jax.block_until_ready(state.vel)
     wall = time.perf_counter() - t0
     c1 = int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
     return dict(
@@ -70,14 +74,19 @@ def numba_worker(steps):
         np.random.seed(seed)
         n_gg = 0
         n_tg = 0
-        for _ in range(n_steps):
+        carry = np.zeros(2)
+        v2max, vt2max = 0.0, 0.0
+        for step in range(n_steps):
             rt += vt * dt
-            vmax = np.sqrt((v**2).sum(axis=1).max())
-            vtmax = np.sqrt((vt**2).sum(axis=1).max())
+            if step % SPC == 0:  # exact speed bounds once per mean free time
+                v2max = (v**2).sum(axis=1).max()
+                vt2max = (vt**2).sum(axis=1).max()
+            vmax, vtmax = math.sqrt(v2max), math.sqrt(vt2max)
             w, w0 = 2 * vmax + 2 * ds, vtmax + vmax + 2 * d0
             for kind in range(2):
-                expected = rate_gg * w if kind == 0 else rate_tg * w0
-                n_cand = np.random.poisson(expected)
+                expected = (rate_gg * w if kind == 0 else rate_tg * w0) + carry[kind]
+                n_cand = int(math.floor(expected))  # no-time-counter count
+                carry[kind] = expected - n_cand
                 maj = w if kind == 0 else w0
                 for _c in range(n_cand):
                     if kind == 0:
@@ -104,11 +113,13 @@ def numba_worker(steps):
                         v[i, 1] -= k * s1
                         v[j, 0] += k * s0
                         v[j, 1] += k * s1
+                        v2max = max(v2max, v[i, 0] ** 2 + v[i, 1] ** 2, v[j, 0] ** 2 + v[j, 1] ** 2)
                         n_gg += 1
                     else:
                         k = M * ((1 + ALPHA) * sg + 2 * d0)
                         vt[i, 0] -= k * s0
                         vt[i, 1] -= k * s1
+                        vt2max = max(vt2max, vt[i, 0] ** 2 + vt[i, 1] ** 2)
                         n_tg += 1
         return n_gg, n_tg
 
@@ -140,12 +151,14 @@ def main():
     if args.child:
         return child(args.child[0], int(args.child[1]), int(args.child[2]))
 
-    def spawn(kind, replicas):
+    def spawn(kind, replicas, devices=1):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
         out = subprocess.run(
             [sys.executable, __file__, "--child", kind, str(replicas), str(args.steps)],
             capture_output=True,
             text=True,
             check=True,
+            env=env,
         )
         return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -159,14 +172,18 @@ def main():
         f"numba sequential reference: {ref_rate:,.0f} collisions/s "
         f"({ref['collisions']} in {ref['wall_s']:.2f} s), peak RSS {ref['peak_rss_mb']:.0f} MB"
     )
-    for r in args.replicas:
-        out = spawn("jax", r)
+    cores = os.cpu_count() or 1
+    runs = [(r, 1) for r in args.replicas] + ([(max(args.replicas), cores)] if cores > 1 else [])
+    for r, devices in runs:
+        out = spawn("jax", r, devices)
         rate = out["collisions"] / out["wall_s"]
+        on = f" on {devices} host devices" if devices > 1 else ""
         print(
-            f"jaxgran, {r:>3} replica(s): {rate:,.0f} collisions/s ({out['collisions']} in "
+            f"jaxgran, {r:>3} replica(s){on}: {rate:,.0f} collisions/s ({out['collisions']} in "
             f"{out['wall_s']:.2f} s), {rate / ref_rate:.2f}x numba, peak RSS "
             f"{out['peak_rss_mb']:.0f} MB, majorant violations {out['violations']}"
         )
+    print("aim: >= 1e7 collisions/s for the ensemble on this CPU, and ahead of numba")
 
 
 if __name__ == "__main__":

@@ -35,6 +35,28 @@ class LagGrid:
         return max(sum((r + m * e) in lags for m in range(self.origins)) for r in range(e))
 
 
+# XLA's CPU backend hands some reductions to YNNPACK, which is several times slower on the
+# small reductions of a simulation step (measured: the DSMC step 10% faster without)
+COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+def lockstep(run, s, batch):
+    """``run`` (a function of states with one batch axis) applied to ``s``, whose leading axes
+    ``batch`` (replicas, parameter points) are flattened into one. With several local devices
+    (e.g. ``--xla_force_host_platform_device_count``, which the CLI sets to the CPU count) and a
+    batch they divide, each device runs its share with its own loop (``shard_map``: no
+    communication)."""
+    flat = jax.tree_util.tree_map(lambda x: jnp.reshape(x, (-1,) + jnp.shape(x)[len(batch) :]), s)
+    devices = jax.local_devices()
+    size = math.prod(batch)
+    if len(devices) > 1 and size % len(devices) == 0:
+        mesh = jax.sharding.Mesh(np.array(devices), ("replica",))
+        spec = jax.sharding.PartitionSpec("replica")
+        # (check_vma off: the replicas' loop conditions reduce over a vmap axis, per device)
+        run = jax.shard_map(run, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), run(flat))
+
+
 def log_lags(max_lag, n=60):
     """About ``n`` distinct integer lags, log-spaced from 1 to ``max_lag``."""
     return tuple(int(x) for x in np.unique(np.round(np.geomspace(1, max(max_lag, 1), n))))
@@ -51,38 +73,40 @@ def msd_empty(grid: LagGrid, tracers, dtype=None):
     return (
         jnp.zeros((K, tracers, 2), dtype),
         jnp.full((K,), -1, jnp.int32),
-        jnp.zeros((grid.groups, L), dtype),
+        jnp.zeros((tracers, L), dtype),
         jnp.zeros((L,), dtype),
     )
 
 
 def msd_record(msd, k, r, grid: LagGrid):
     """Record the unwrapped tracer positions ``r`` (N0, 2) at tick ``k``: a new origin every
-    ``origin_every`` ticks (ring buffer), and |r(k) − r(k − lag)|² summed per tracer group for
-    the (static number of) origins whose age is on the lag grid."""
+    ``origin_every`` ticks (ring buffer), and |r(k) − r(k − lag)|² summed per tracer (grouped
+    only in :func:`fit_D0`) for the (static number of) origins whose age is on the lag grid."""
     origin_r, origin_step, msd_sum, msd_count = msd
-    lags = jnp.asarray(grid.lags)
     slot = (k // grid.origin_every) % grid.origins
     new_origin = k % grid.origin_every == 0
     origin_r = origin_r.at[slot].set(jnp.where(new_origin, r, origin_r[slot]))
     origin_step = origin_step.at[slot].set(jnp.where(new_origin, k, origin_step[slot]))
     lag = k - origin_step  # (K,)
-    idx = jnp.clip(jnp.searchsorted(lags, lag), 0, lags.size - 1)
-    match = (origin_step >= 0) & (lags[idx] == lag) & (lag > 0)
+    table = np.full(max(grid.lags) + 2, -1, np.int32)  # lag -> its index on the grid, or -1
+    table[list(grid.lags)] = np.arange(len(grid.lags))
+    idx = jnp.asarray(table)[jnp.clip(lag, 0, table.size - 1)]
+    match = (origin_step >= 0) & (lag > 0) & (idx >= 0)
     K = grid.origins
     sel = jnp.nonzero(match, size=grid.max_matches, fill_value=K)[0]
     ok = sel < K
     sel = jnp.minimum(sel, K - 1)
-    d2 = jnp.sum((r[None] - origin_r[sel]) ** 2, axis=-1)  # (S, N0)
-    per_group = d2.reshape(sel.size, grid.groups, -1).sum(-1)  # (S, G)
-    msd_sum = msd_sum.at[:, idx[sel]].add(jnp.where(ok[None, :], per_group.T, 0.0))
-    msd_count = msd_count.at[idx[sel]].add(ok.astype(msd_count.dtype))
+    d = r[None] - origin_r[sel]
+    d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: see kinetic_moments
+    col = jnp.where(ok, idx[sel], len(grid.lags))  # out of bounds: dropped
+    msd_sum = msd_sum.at[:, col].add(d2.T, mode="drop")
+    msd_count = msd_count.at[col].add(jnp.ones_like(col, msd_count.dtype), mode="drop")
     return origin_r, origin_step, msd_sum, msd_count
 
 
 def kinetic_moments(v, mass=1.0):
     """Temperature T = m⟨v²⟩/2 and kurtosis a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) of velocities ``v``."""
-    v2 = jnp.sum(v**2, axis=-1)
+    v2 = v[..., 0] ** 2 + v[..., 1] ** 2  # (not a sum over the axis: slow on XLA's CPU backend)
     return 0.5 * mass * jnp.mean(v2), jnp.mean(v2**2) / (2.0 * jnp.mean(v2) ** 2) - 1.0
 
 
@@ -96,7 +120,7 @@ def fit_D0(
     replicas, lag times, mean MSD, MSD per group and replica)."""
     L = len(grid.lags)
     count = np.asarray(msd_count).reshape(-1, L)
-    per_group = np.asarray(msd_sum).reshape(-1, grid.groups, L)
+    per_group = np.asarray(msd_sum).reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
     per_group = per_group / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
     per_group = per_group.reshape(-1, L)  # (replicas*groups, L)
     valid = count.min(axis=0) > 0

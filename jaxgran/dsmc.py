@@ -6,25 +6,30 @@ The density enters only through the collision rates, n σ² = 4φ/π with the En
 and χ0 (Eqs. 4.11, 4.12); there is no spatial grid. The time step is 1/``steps_per_collision``
 of the mean free time τ = 1/ν_c of the gas at that temperature, ν_c = √(2π) χ n σ v0.
 
-Collisions (NTC-style majorant sampling). The Enskog collision rate of a pair is
-(σ̄χ/A) ∫dσ̂ Θ(σ̂·g)(σ̂·g) = (σ̄χ/A) 2|g| in 2-D. Each step draws ``capacity`` candidate slots per
-kind, each active with probability q = E/capacity, where E is the expected number of candidates
-at the majorant w ≥ |g|: E = (N−1) χ n w dt for gas pairs (i ≠ j uniform) and
-E = 2 N0 σ̄ χ0 n w0 dt for tracer–gas pairs. A candidate is accepted with probability |g|/w and
-then takes its σ̂ from the exact distribution ∝ Θ(σ̂·g)(σ̂·g): σ̂ = √(1−x²) ĝ + x ĝ⊥ with x uniform
-in (−1, 1). This is the scheme "uniform σ̂, accept with Θ(σ̂·g)(σ̂·g)/w" with the σ̂ integral done
-exactly, so π times fewer candidates are needed for the same collisions. The majorant is recomputed
-every step from the current speeds, w = 2 max|v| + 2Δ (w0 = max|v0| + max|v| + 2Δ0), so it
-bounds |g|; a candidate with |g| > w (possible only after several kicks in one step) and a step
-whose q would exceed 1 are counted in ``violations`` (zero in every test run).
+Collisions (no-time-counter majorant sampling). The Enskog collision rate of a pair is
+(σ̄χ/A) ∫dσ̂ Θ(σ̂·g)(σ̂·g) = (σ̄χ/A) 2|g| in 2-D. Each step takes floor(E + carry) candidates of
+each kind (the fraction carried to the next step, as in Bird's NTC), where E is the expected
+number at the majorant w ≥ |g|: E = (N−1) χ n w dt for gas pairs (i ≠ j uniform) and
+E = 2 N0 σ̄ χ0 n w0 dt for tracer–gas pairs. A candidate is accepted if u w < |g| (u uniform)
+and then takes its σ̂ from the exact distribution ∝ Θ(σ̂·g)(σ̂·g): σ̂ = √(1−x²) ĝ + x ĝ⊥ with
+x = 2uw/|g| − 1, again uniform in (−1, 1). This is the scheme "uniform σ̂, accept with
+Θ(σ̂·g)(σ̂·g)/w" with the σ̂ integral done exactly, so π times fewer candidates are needed for
+the same collisions. The majorant is w = 2 v_max + 2Δ (w0 = v0_max + v_max + 2Δ0), where the
+speed bounds v_max, v0_max grow with every new speed a collision makes and are recomputed
+exactly once per mean free time, so w bounds |g|; a candidate with |g| > w (possible only
+after several kicks in one step) is counted in ``violations`` (zero in every test run).
 Gas pairs collide by Eqs. (1.1)–(1.2); a tracer and a gas particle by Eqs. (2.2.1bis)–(2.2.2bis),
 the gas partner unchanged unless ``kick`` (the paper's single tracer that also kicks).
 
 Candidates that share a particle in one step: the step's candidates are processed as if one
-after the other, in slot order, each with the velocities left by the earlier ones. This is done
-in parallel rounds: a candidate runs in a round once no earlier pending candidate touches
-either of its particles (so every round updates disjoint particles), so no collision is lost or
-applied twice, and the result is exactly that of the sequential loop (tested).
+after the other, in slot order (chunks of ``width_gg`` gas then ``width_tg`` tracer slots),
+each with the velocities left by the earlier ones. This is done in parallel rounds: a
+candidate runs in a round once no earlier pending candidate changes either of its particles
+(so every round changes disjoint particles); after the first round the few candidates left
+are compacted and their rounds run on a short list. No collision is lost or applied twice,
+and the result is exactly that of the sequential loop (tested). Under ``vmap`` the replicas
+run these loops in lockstep, with batch-wide loop conditions (``psum`` over the named axis)
+so that XLA updates the velocities in place.
 
 Observables, stored without trajectories: tracer mean-square displacement on a log-spaced lag
 grid, averaged over tracers and time origins (separately for ``groups`` groups of tracers, for
@@ -36,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -43,11 +49,12 @@ import numpy as np
 
 from . import gas, tracer
 from ._simulation import (
+    COMPILER_OPTIONS,
     LagGrid,
     batch_points,
     common_observables,
     default_groups,
-    kinetic_moments,
+    lockstep,
     log_lags,
     msd_empty,
     msd_record,
@@ -55,10 +62,10 @@ from ._simulation import (
     simulate,
 )
 from .checks import check_params, require
-from .collisions import collide_gas, collide_tracer
+from .collisions import collide_tracer
 from .params import Params
 
-__all__ = ["Config", "Model", "State", "init", "make_config", "measure", "run", "step"]
+__all__ = ["Config", "Model", "State", "advance", "init", "make_config", "measure", "run", "step"]
 
 SQRT_2PI = math.sqrt(2.0 * math.pi)
 
@@ -70,8 +77,8 @@ class Config(LagGrid):
 
     particles: int = 4000
     tracers: int = 400
-    capacity_gg: int = 1024
-    capacity_tg: int = 128
+    width_gg: int = 256  # candidate slots drawn at a time
+    width_tg: int = 64
     kick: bool = False
     steps_per_collision: int = 50
 
@@ -101,8 +108,10 @@ class State:
     and the running sums of the observables."""
 
     model: Model
-    v: jax.Array  # (N, 2) gas velocities
-    vt: jax.Array  # (N0, 2) tracer velocities
+    vel: jax.Array  # (N + N0, 2) velocities: gas 0..N-1, then the tracers
+    speed2_bound: jax.Array  # (2,) bounds on the largest |v|² of the gas and of the tracers
+    moments: jax.Array  # (3,) Σ|v|², Σ|v|⁴ of the gas, Σ|v|² of the tracers (updated by collisions)
+    carry: jax.Array  # (2,) fractional candidates carried to the next step (gas, tracer pairs)
     rt: jax.Array  # (N0, 2) unwrapped tracer positions
     key: jax.Array
     step: jax.Array
@@ -112,19 +121,31 @@ class State:
     violations: jax.Array
     origin_r: jax.Array  # (K, N0, 2) positions at the time origins
     origin_step: jax.Array  # (K,) step of each origin (-1: unused)
-    msd_sum: jax.Array  # (groups, L) sums of |r(t0+lag) - r(t0)|^2 over tracers of a group
+    msd_sum: jax.Array  # (N0, L) sums of |r(t0+lag) - r(t0)|^2 over origins, per tracer
     msd_count: jax.Array  # (L,) number of origins summed per lag
     samples: jax.Array
     T_sum: jax.Array
     T0_sum: jax.Array
     a2_sum: jax.Array
 
+    @property
+    def v(self):
+        """(N, 2) gas velocities."""
+        return self.vel[..., : self.vel.shape[-2] - self.rt.shape[-2], :]
 
-def _speed_caps(p):
-    """Static upper estimates of the speeds (units v0 = 1) used to size the candidate slots."""
+    @property
+    def vt(self):
+        """(N0, 2) tracer velocities."""
+        return self.vel[..., self.vel.shape[-2] - self.rt.shape[-2] :, :]
+
+
+def _typical_speeds(p, particles, tracers):
+    """Speeds (units v0 = 1) that the largest of N gas (N0 tracer) speeds stays below in all
+    but ~2% of steps: |v|² is exponential with mean 1 (γ0/μ for tracers), and the largest of
+    N such has mean ln N + 0.58 and standard deviation 1.28; the chunk widths are set there."""
     g0 = np.asarray(tracer.gamma0(p))
-    v_gas = 5.0
-    v_tr = 5.0 * np.sqrt(g0 / np.asarray(p.mass_ratio))
+    v_gas = math.sqrt(math.log(particles) + 0.58 + 2 * 1.28)
+    v_tr = np.sqrt(g0 / np.asarray(p.mass_ratio) * (math.log(tracers) + 0.58 + 2 * 1.28))
     return v_gas, v_tr
 
 
@@ -141,7 +162,8 @@ def make_config(
     steps_per_collision=50,
 ) -> Config:
     """A :class:`Config` able to run every parameter point of ``p`` (its fields may be arrays
-    of points): the candidate capacities bound E at the largest likely majorant."""
+    of points): the chunk widths cover the expected number of candidates E at a typical
+    majorant (a step with more candidates draws another chunk)."""
     p = check_params(p)
     require(p.phi, lambda x, xp: x > 0, "the DSMC needs a density n sigma^2 > 0 (phi > 0)")
     if particles < 2:
@@ -159,7 +181,7 @@ def make_config(
             f"steps_per_collision must be >= 1 (a time step no longer than the mean collision "
             f"time), got {steps_per_collision}"
         )
-    v_gas, v_tr = _speed_caps(p)
+    v_gas, v_tr = _typical_speeds(p, particles, tracers)
     ds = np.asarray(gas.delta_star(p.alpha))
     d0 = np.asarray(p.lam) * ds
     w = 2 * v_gas + 2 * ds
@@ -176,8 +198,8 @@ def make_config(
     return Config(
         particles=particles,
         tracers=tracers,
-        capacity_gg=int(math.ceil(1.2 * e_gg + 4 * math.sqrt(e_gg) + 8)),
-        capacity_tg=int(math.ceil(1.2 * e_tg + 4 * math.sqrt(e_tg) + 8)),
+        width_gg=int(math.ceil(e_gg + 2 * math.sqrt(e_gg) + 8)),
+        width_tg=int(math.ceil(e_tg + 2 * math.sqrt(e_tg) + 8)),
         lags=lags,
         origin_every=int(origin_every),
         groups=groups,
@@ -218,11 +240,14 @@ def init(p: Params, config: Config, key) -> State:
     v = v - v.mean(axis=0)
     g0 = tracer.gamma0(p)
     vt = jax.random.normal(k_tr, (config.tracers, 2)) * jnp.sqrt(0.5 * g0 / m.mass_ratio)
+    vel = jnp.concatenate([v, vt])
     return _fresh_observables(
         State(
             model=m,
-            v=v,
-            vt=vt,
+            vel=vel,
+            speed2_bound=_speed2_max(vel, config),
+            moments=_moments(vel, config),
+            carry=jnp.zeros(2),
             rt=jnp.zeros_like(vt),
             key=key,
             step=jnp.zeros((), jnp.int32),
@@ -263,17 +288,34 @@ def _fresh_observables(s: State, config: Config) -> State:
     )
 
 
-def _candidates(key, n_slots, n_a, n_b, distinct):
-    """Uniform candidate pairs (a, b) and one more uniform per slot, all from one block of
-    uniforms (cheaper than integer draws on CPU)."""
-    u = jax.random.uniform(key, (3, n_slots))
-    a = jnp.minimum((u[0] * n_a).astype(jnp.int32), n_a - 1)
-    if distinct:  # b uniform among the other n_b - 1 particles
-        b = jnp.minimum((u[1] * (n_b - 1)).astype(jnp.int32), n_b - 2)
-        b = b + (b >= a)
-    else:
-        b = jnp.minimum((u[1] * n_b).astype(jnp.int32), n_b - 1)
-    return a, b, u[2]
+def _speed2_max(vel, config):
+    """The largest |v|² of the gas and of the tracers."""
+    v2 = vel[:, 0] ** 2 + vel[:, 1] ** 2
+    N = config.particles
+    return jnp.stack([jnp.max(v2[:N]), jnp.max(v2[N:])])
+
+
+def _moments(vel, config):
+    """Σ|v|² and Σ|v|⁴ over the gas, Σ|v|² over the tracers."""
+    v2 = vel[:, 0] ** 2 + vel[:, 1] ** 2
+    gas = v2[: config.particles]
+    return jnp.stack([jnp.sum(gas), jnp.sum(gas**2), jnp.sum(v2[config.particles :])])
+
+
+def _draw(key, config: Config):
+    """One chunk of candidate slots: ``width_gg`` gas pairs (a ≠ b uniform) then
+    ``width_tg`` tracer–gas pairs (ids N + tracer, gas), and a uniform u in (0, 1) each, from
+    one block of 32-bit words (a, b by modulo: bias below N/2³²; u with 24 bits, exact in
+    float32)."""
+    N, N0, Kg, Kt = config.particles, config.tracers, config.width_gg, config.width_tg
+    bits = jax.random.bits(key, (3, Kg + Kt), jnp.uint32)
+    tracer = jnp.arange(Kg + Kt) >= Kg
+    a = (bits[0] % jnp.where(tracer, N0, N).astype(jnp.uint32)).astype(jnp.int32)
+    b = (bits[1] % jnp.where(tracer, N, N - 1).astype(jnp.uint32)).astype(jnp.int32)
+    b = b + (~tracer & (b >= a))  # a gas pair's b is uniform among the other N - 1
+    dtype = jnp.zeros(()).dtype
+    u = (bits[2] >> 8).astype(dtype) * 2.0**-24 + 2.0**-25
+    return jnp.where(tracer, a + N, a), b, u
 
 
 def _unit_vector(g, speed, x):
@@ -284,79 +326,199 @@ def _unit_vector(g, speed, x):
     return jnp.sqrt(1.0 - x**2) * gh + x * perp
 
 
-def _collide_all(s: State, config: Config, key):
-    """One step's collisions: draw the candidates and process them in dependency rounds."""
-    m, N, N0 = s.model, config.particles, config.tracers
-    Kg, Kt = config.capacity_gg, config.capacity_tg
-    vmax = jnp.sqrt(jnp.max(jnp.sum(s.v**2, axis=-1)))
-    vtmax = jnp.sqrt(jnp.max(jnp.sum(s.vt**2, axis=-1)))
+class _Tally(NamedTuple):
+    """What a step's collisions change besides the velocities."""
+
+    gg: jax.Array  # gas-gas collisions
+    tg: jax.Array  # tracer-gas collisions
+    bad: jax.Array  # candidates whose |g| exceeded the majorant
+    moments: jax.Array  # (3,) change of State.moments
+    speed2: jax.Array  # (2,) largest new |v|² of the gas and of the tracers
+
+
+def _round(V, cand, pending, seen, m: Model, config: Config):
+    """Process every pending candidate that no earlier pending candidate (in slot order)
+    conflicts with: each marks the particles it changes (a, and b unless it is a tracer that
+    does not kick) in a table indexed by id (by id mod 2^k ≥ 16 n for a short list), and is
+    ready when no earlier candidate marked the entry of a or of b. Ready candidates change disjoint
+    particles, so they run at once and give what the sequential loop gives; two ids that share
+    an entry only delay the later candidate. ``seen`` collects, slot by slot, what the tally
+    needs (reduced once per chunk: small reductions are slow on XLA's CPU backend)."""
+    a, b, r, w, tracer = cand
+    n = a.shape[0]
+    slot = jnp.arange(n, dtype=jnp.int32)
+    writes_b = ~tracer if not config.kick else jnp.ones_like(tracer)
+    ids = config.particles + config.tracers
+    size = 1 << (16 * n - 1).bit_length()
+    ha, hb = (a, b) if size >= ids else (a & (size - 1), b & (size - 1))
+    size = min(size, ids)
+
+    first = jnp.full(size, n, jnp.int32).at[ha].min(jnp.where(pending, slot, n))
+    first = first.at[hb].min(jnp.where(pending & writes_b, slot, n))
+    ready = pending & (first[ha] >= slot) & (first[hb] >= slot)
+    # one gather and one scatter whose update depends on it, so that XLA updates V in place
+    ab = jnp.concatenate([a, b])
+    vab = V[ab]
+    va, vb = vab[:n], vab[n:]
+    g = va - vb
+    speed = jnp.sqrt(g[:, 0] ** 2 + g[:, 1] ** 2)
+    hit = ready & (r < speed)
+    sigma = _unit_vector(g, speed, 2.0 * r / jnp.where(hit, speed, 1.0) - 1.0)
+    # a gas pair is a tracer pair with M = M0 = 1/2 (collisions.collide_tracer)
+    new_a, new_b = collide_tracer(
+        va,
+        vb,
+        sigma,
+        jnp.where(tracer, m.alpha0, m.alpha)[:, None],
+        jnp.where(tracer, m.delta0, m.delta)[:, None],
+        jnp.where(tracer, m.M, 0.5)[:, None],
+        jnp.where(writes_b, jnp.where(tracer, m.M0, 0.5), 0.0)[:, None],
+    )
+    hit2 = jnp.concatenate([hit, hit])
+    new = jnp.where(hit2[:, None], jnp.concatenate([new_a, new_b]), vab)
+    V = V.at[ab].add(new - vab)
+    s_old = vab[:, 0] ** 2 + vab[:, 1] ** 2
+    s_new = new[:, 0] ** 2 + new[:, 1] ** 2
+    hits, bad, d2, d4, top = seen
+    seen = (
+        hits | hit,
+        bad | (ready & (speed > w)),
+        d2 + (s_new - s_old),
+        d4 + (s_new**2 - s_old**2),
+        jnp.maximum(top, jnp.where(hit2, s_new, 0.0)),
+    )
+    return V, pending & ~ready, seen
+
+
+def _tally(seen, cand, config: Config) -> _Tally:
+    a, b, _, _, tracer = cand
+    hits, bad, d2, d4, top = seen
+    gas = jnp.concatenate([a, b]) < config.particles
+    return _Tally(
+        jnp.sum(hits & ~tracer, dtype=jnp.int32),
+        jnp.sum(hits & tracer, dtype=jnp.int32),
+        jnp.sum(bad, dtype=jnp.int32),
+        jnp.stack(
+            [
+                jnp.sum(jnp.where(gas, d2, 0.0)),
+                jnp.sum(jnp.where(gas, d4, 0.0)),
+                jnp.sum(jnp.where(gas, 0.0, d2)),
+            ]
+        ),
+        jnp.stack([jnp.max(jnp.where(gas, top, 0.0)), jnp.max(jnp.where(gas, 0.0, top))]),
+    )
+
+
+def _add(t: _Tally, o: _Tally) -> _Tally:
+    return _Tally(
+        t.gg + o.gg,
+        t.tg + o.tg,
+        t.bad + o.bad,
+        t.moments + o.moments,
+        jnp.maximum(t.speed2, o.speed2),
+    )
+
+
+def _any(x, axes):
+    """Whether any element of ``x`` is true, across the named ``vmap`` axes too: a loop
+    condition that is the same for the whole batch, so ``vmap`` does not wrap the loop body in
+    a select (which copied the velocities every round)."""
+    x = jnp.any(x)
+    return jax.lax.psum(x.astype(jnp.int32), axes) > 0 if axes else x
+
+
+def _collide_all(s: State, config: Config, key, axes=()):
+    """One step's collisions (see the module docstring): floor(E + carry) candidates of each
+    kind at the majorant rate (the fraction carried to the next step), drawn in chunks of
+    ``width_gg`` gas and ``width_tg`` tracer slots from ``fold_in(key, chunk)`` and processed
+    as if one after the other in slot order, in dependency rounds."""
+    m = s.model
+    Kg, Kt = config.width_gg, config.width_tg
+    vmax, vtmax = jnp.sqrt(s.speed2_bound[0]), jnp.sqrt(s.speed2_bound[1])
     w = 2.0 * vmax + 2.0 * m.delta
     w0 = vtmax + vmax + 2.0 * m.delta0
-    q_gg, q_tg = m.rate_gg * w / Kg, m.rate_tg * w0 / Kt
-    k1, k2 = jax.random.split(key)
-    ag, bg, ug = _candidates(k1, Kg, N, N, True)
-    at, bt, ut = _candidates(k2, Kt, N0, N, False)
-    # one list: particle ids 0..N-1 gas, N..N+N0-1 tracers; gas-gas slots first
-    a = jnp.concatenate([ag, at + N])
-    b = jnp.concatenate([bg, bt])
-    # One uniform per slot does three jobs: the slot is active if u < q; then r = u/q is
-    # uniform on (0, 1), the candidate is accepted if r w < |g|, and then r w/|g| is again
-    # uniform on (0, 1) and independent of the rest: it sets σ̂.
-    q = jnp.concatenate([jnp.full(Kg, q_gg), jnp.full(Kt, q_tg)])
-    uniform = jnp.concatenate([ug, ut])
-    majorant = jnp.concatenate([jnp.full(Kg, w), jnp.full(Kt, w0)])
-    r = uniform / q * majorant  # accept if r < |g|
-    is_tracer = jnp.arange(Kg + Kt) >= Kg
-    pending = uniform < q
-    overflow = jnp.maximum(q_gg, q_tg) > 1.0
-    slot = jnp.arange(Kg + Kt)
-    V = jnp.concatenate([s.v, s.vt])
+    expected = jnp.stack([m.rate_gg * w, m.rate_tg * w0]) + s.carry
+    n_cand = jnp.floor(expected)
+    tracer = jnp.arange(Kg + Kt) >= Kg
+    index = jnp.concatenate([jnp.arange(Kg), jnp.arange(Kt)])
+    limit = jnp.where(tracer, n_cand[1], n_cand[0])
+    majorant = jnp.where(tracer, w0, w)
+    chunks = jnp.maximum(jnp.ceil(n_cand[0] / Kg), jnp.ceil(n_cand[1] / Kt))
 
-    def round_(carry):
-        V, pending, n_gg, n_tg, bad = carry
-        first = jnp.full(N + N0, Kg + Kt).at[a].min(jnp.where(pending, slot, Kg + Kt))
-        first = first.at[b].min(jnp.where(pending, slot, Kg + Kt))
-        ready = pending & (first[a] == slot) & (first[b] == slot)
-        va, vb = V[a], V[b]
-        speed = jnp.sqrt(jnp.sum((va - vb) ** 2, axis=-1))
-        hit = ready & (r < speed)
-        sigma = _unit_vector(va - vb, speed, 2.0 * r / jnp.where(hit, speed, 1.0) - 1.0)
-        ga, gb = collide_gas(va, vb, sigma, m.alpha, m.delta)
-        ta, tb = collide_tracer(va, vb, sigma, m.alpha0, m.delta0, m.M, m.M0)
-        new_a = jnp.where(is_tracer[:, None], ta, ga)
-        new_b = jnp.where(is_tracer[:, None], tb if config.kick else vb, gb)
-        V = V.at[a].add(jnp.where(hit[:, None], new_a - va, 0.0))
-        V = V.at[b].add(jnp.where(hit[:, None], new_b - vb, 0.0))
-        n_gg = n_gg + jnp.sum(hit & ~is_tracer, dtype=jnp.int32)
-        n_tg = n_tg + jnp.sum(hit & is_tracer, dtype=jnp.int32)
-        bad = bad + jnp.sum(ready & (speed > majorant), dtype=jnp.int32)
-        return V, pending & ~ready, n_gg, n_tg, bad
+    def rounds(V, cand, pending):
+        """Dependency rounds until every pending candidate of ``cand`` is done."""
+        n = pending.shape[0]
+        no, zero = jnp.zeros(n, bool), jnp.zeros(2 * n, V.dtype)
+        V, _, seen = jax.lax.while_loop(
+            lambda x: _any(x[1], axes),
+            lambda x: _round(x[0], cand, x[1], x[2], m, config),
+            (V, pending, (no, no, zero, zero, zero)),
+        )
+        return V, _tally(seen, cand, config)
 
-    zero = jnp.zeros((), jnp.int32)
-    V, _, n_gg, n_tg, bad = jax.lax.while_loop(
-        lambda c: jnp.any(c[1]), round_, (V, pending, zero, zero, zero)
+    left = (Kg + Kt) // 8 + 8
+
+    def leftover(carry):
+        """The first ``left`` still pending candidates, compacted, to the end."""
+        V, cand, pending, tally = carry
+        idx = jnp.nonzero(pending, size=left, fill_value=Kg + Kt)[0]
+        sub = tuple(jnp.take(x, idx, mode="clip") for x in cand)
+        V, t = rounds(V, sub, jnp.take(pending, idx, mode="fill", fill_value=False))
+        return V, cand, pending.at[idx].set(False, mode="drop"), _add(tally, t)
+
+    def chunk(carry):
+        V, c, tally = carry
+        a, b, u = _draw(jax.random.fold_in(key, c), config)
+        cand = (a, b, u * majorant, majorant, tracer)
+        pending = c * jnp.where(tracer, Kt, Kg) + index < limit
+        no, zero = jnp.zeros(Kg + Kt, bool), jnp.zeros(2 * (Kg + Kt), V.dtype)
+        V, pending, seen = _round(V, cand, pending, (no, no, zero, zero, zero), m, config)
+        tally = _add(tally, _tally(seen, cand, config))
+        V, _, _, tally = jax.lax.while_loop(
+            lambda x: _any(x[2], axes), leftover, (V, cand, pending, tally)
+        )
+        return V, c + 1, tally
+
+    i, f = jnp.zeros((), jnp.int32), jnp.zeros(2, s.vel.dtype)
+    V, _, tally = jax.lax.while_loop(
+        lambda x: _any(x[1] < chunks, axes),
+        chunk,
+        (s.vel, jnp.zeros((), jnp.int32), _Tally(i, i, i, jnp.zeros(3, s.vel.dtype), f)),
     )
-    return V[:N], V[N:], n_gg, n_tg, bad + overflow.astype(jnp.int32)
+    return V, tally, expected - n_cand
 
 
-def step(s: State, config: Config) -> State:
-    """Advance one time step: free flight of the tracers, collisions, observables."""
+def step(s: State, config: Config, axes=()) -> State:
+    """Advance one time step: free flight of the tracers, collisions, observables. The speed
+    bounds grow with every collision's new speeds and are recomputed exactly, with the gas
+    moments, once per mean free time (``axes``: the names of the ``vmap`` axes it runs
+    under, for batch-wide loop conditions)."""
     m = s.model
     key, sub = jax.random.split(s.key)
     rt = s.rt + s.vt * m.dt
-    v, vt, n_gg, n_tg, bad = _collide_all(s, config, sub)
+    vel, tally, carry = _collide_all(s, config, sub, axes)
     k = s.step + 1
     s = dataclasses.replace(
         s,
-        v=v,
-        vt=vt,
+        vel=vel,
+        carry=carry,
+        speed2_bound=jnp.maximum(s.speed2_bound, tally.speed2),
+        moments=s.moments + tally.moments,
         rt=rt,
         key=key,
         step=k,
         time=s.time + m.dt,
-        collisions_gg=s.collisions_gg + n_gg,
-        collisions_tg=s.collisions_tg + n_tg,
-        violations=s.violations + bad,
+        collisions_gg=s.collisions_gg + tally.gg,
+        collisions_tg=s.collisions_tg + tally.tg,
+        violations=s.violations + tally.bad,
+    )
+    s = jax.lax.cond(
+        _any(k % config.steps_per_collision == 0, axes),
+        lambda s: dataclasses.replace(
+            s, speed2_bound=_speed2_max(s.vel, config), moments=_moments(s.vel, config)
+        ),
+        lambda s: s,
+        s,
     )
     return _observe(s, config)
 
@@ -365,8 +527,10 @@ def _observe(s: State, config: Config) -> State:
     origin_r, origin_step, msd_sum, msd_count = msd_record(
         (s.origin_r, s.origin_step, s.msd_sum, s.msd_count), s.step, s.rt, config
     )
-    T, a2 = kinetic_moments(s.v)
-    T0, _ = kinetic_moments(s.vt, s.model.mass_ratio)
+    N = config.particles
+    v2, v4 = s.moments[0] / N, s.moments[1] / N
+    T, a2 = 0.5 * v2, v4 / (2.0 * v2**2) - 1.0  # as kinetic_moments, from the running sums
+    T0 = 0.5 * s.model.mass_ratio * s.moments[2] / config.tracers
     return dataclasses.replace(
         s,
         origin_r=origin_r,
@@ -380,14 +544,26 @@ def _observe(s: State, config: Config) -> State:
     )
 
 
-def _advance(s: State, config: Config, n_steps: int) -> State:
-    return jax.lax.fori_loop(0, n_steps, lambda _, x: step(x, config), s)
+def _advance(s: State, config: Config, n_steps: int, axes=()) -> State:
+    return jax.lax.fori_loop(0, n_steps, lambda _, x: step(x, config, axes), s)
 
 
-_advance_jit = jax.jit(
-    jax.vmap(jax.vmap(_advance, (0, None, None)), (0, None, None)), static_argnums=(1, 2)
-)
-_fresh_jit = jax.jit(jax.vmap(jax.vmap(_fresh_observables, (0, None)), (0, None)), static_argnums=1)
+def advance(s: State, config: Config, n_steps: int) -> State:
+    """Run ``n_steps`` steps of states with any leading batch axes (replicas, parameter
+    points), in lockstep over the batch (``vmap``, loop conditions batch-wide), split over the
+    local devices (:func:`_simulation.lockstep`)."""
+    run = jax.vmap(lambda x: _advance(x, config, n_steps, ("batch",)), axis_name="batch")
+    return lockstep(run, s, s.step.shape)
+
+
+_advance_jit = jax.jit(advance, static_argnums=(1, 2), compiler_options=COMPILER_OPTIONS)
+
+
+def _fresh_batched(s: State, config: Config) -> State:
+    return lockstep(jax.vmap(lambda x: _fresh_observables(x, config)), s, s.step.shape)
+
+
+_fresh_jit = jax.jit(_fresh_batched, static_argnums=1)
 
 
 def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:

@@ -47,11 +47,13 @@ import numpy as np
 
 from . import gas, tracer
 from ._simulation import (
+    COMPILER_OPTIONS,
     LagGrid,
     batch_points,
     common_observables,
     default_groups,
     kinetic_moments,
+    lockstep,
     log_lags,
     msd_empty,
     msd_record,
@@ -608,16 +610,6 @@ def _sync(s: State, t) -> State:
     )
 
 
-def _flatten(s: State):
-    batch = s.clock.shape
-    flat = jax.tree_util.tree_map(lambda x: jnp.reshape(x, (-1,) + jnp.shape(x)[len(batch) :]), s)
-    return flat, batch
-
-
-def _unflatten(flat: State, batch) -> State:
-    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
-
-
 def _advance_flat(flat: State, config: Config, n_samples: int) -> State:
     """:func:`advance` on states with one batch axis, on one device."""
     event = jax.vmap(lambda x, ts: _event(x, config, ts))
@@ -641,27 +633,17 @@ def _advance_flat(flat: State, config: Config, n_samples: int) -> State:
 def advance(s: State, config: Config, n_samples: int) -> State:
     """Run ``n_samples`` sampling intervals (states with any leading batch axes: replicas,
     parameter points), then synchronise the clocks. Each interval processes, in lockstep over
-    the batch, every event before its end, then samples the observables. With several local
-    devices (e.g. ``--xla_force_host_platform_device_count``, which the CLI sets to the CPU
-    count) and a batch they divide, each device runs its share with its own loop
-    (``shard_map``: no communication)."""
-    flat, batch = _flatten(s)
-    devices = jax.local_devices()
-    size = flat.clock.shape[0]
+    the batch, every event before its end, then samples the observables; the batch is split
+    over the local devices (:func:`_simulation.lockstep`)."""
     run = functools.partial(_advance_flat, config=config, n_samples=n_samples)
-    if len(devices) > 1 and size % len(devices) == 0:
-        mesh = jax.sharding.Mesh(np.array(devices), ("replica",))
-        spec = jax.sharding.PartitionSpec("replica")
-        run = jax.shard_map(run, mesh=mesh, in_specs=spec, out_specs=spec)
-    return _unflatten(run(flat), batch)
+    return lockstep(run, s, s.clock.shape)
 
 
-_advance_jit = jax.jit(advance, static_argnums=(1, 2))
+_advance_jit = jax.jit(advance, static_argnums=(1, 2), compiler_options=COMPILER_OPTIONS)
 
 
 def _fresh_batched(s: State, config: Config) -> State:
-    flat, batch = _flatten(s)
-    return _unflatten(jax.vmap(lambda x: _fresh_observables(x, config))(flat), batch)
+    return lockstep(jax.vmap(lambda x: _fresh_observables(x, config)), s, s.clock.shape)
 
 
 _fresh_jit = jax.jit(_fresh_batched, static_argnums=1)

@@ -1,5 +1,6 @@
 """DSMC of the Δ-model: collision rules, conservation, steady state, diffusion, determinism."""
 
+import dataclasses
 import math
 
 import jax
@@ -9,6 +10,7 @@ import pytest
 
 import jaxgran as jg
 from jaxgran import dsmc
+from jaxgran.collisions import collide_gas, collide_tracer
 
 
 def dilute(n_sigma2=0.1, **kw):
@@ -21,7 +23,7 @@ def test_one_gas_collision_eq_1_4(alpha, delta):
     v1, v2 = rng.normal(size=(2, 50, 2))
     angle = rng.uniform(0, 2 * np.pi, 50)
     sigma = np.stack([np.cos(angle), np.sin(angle)], -1)
-    w1, w2 = dsmc.collide_gas(v1, v2, sigma, alpha, delta)
+    w1, w2 = collide_gas(v1, v2, sigma, alpha, delta)
     s, s_after = np.sum(sigma * (v1 - v2), -1), np.sum(sigma * (w1 - w2), -1)
     np.testing.assert_allclose(s_after, -alpha * s - 2 * delta, atol=1e-14)
     np.testing.assert_allclose(w1 + w2, v1 + v2, atol=1e-14)  # momentum
@@ -40,7 +42,7 @@ def test_one_tracer_collision_eq_2_2_4bis():
     sigma = np.stack([np.cos(angle), np.sin(angle)], -1)
     mu, alpha0, delta0 = 3.0, 0.6, 0.4
     M, M0 = 1 / (1 + mu), mu / (1 + mu)
-    w1, w2 = dsmc.collide_tracer(v1, v2, sigma, alpha0, delta0, M, M0)
+    w1, w2 = collide_tracer(v1, v2, sigma, alpha0, delta0, M, M0)
     s, s_after = np.sum(sigma * (v1 - v2), -1), np.sum(sigma * (w1 - w2), -1)
     np.testing.assert_allclose(s_after, -alpha0 * s - 2 * delta0, atol=1e-14)
     np.testing.assert_allclose(mu * w1 + w2, mu * v1 + v2, atol=1e-13)  # m0 v1 + m v2
@@ -62,6 +64,18 @@ def test_gas_conserves_momentum_and_elastic_energy():
     assert int(s.violations) == 0
 
 
+def test_running_moments_and_speed_bounds_follow_the_velocities():
+    """Between the exact recomputations (once per mean free time) the gas moments are updated
+    collision by collision and the speed bounds only grow."""
+    cfg, s0, s = small_run(dilute(alpha=0.7, mass_ratio=2.0, lam=2.0), steps=321)
+    v2 = np.sum(np.asarray(s.vel) ** 2, 1)
+    N = cfg.particles
+    exact = [v2[:N].sum(), np.sum(v2[:N] ** 2), v2[N:].sum()]
+    np.testing.assert_allclose(s.moments, exact, rtol=1e-11)
+    assert s.speed2_bound[0] >= v2[:N].max() and s.speed2_bound[1] >= v2[N:].max()
+    assert s.speed2_bound[0] <= 1.5 * v2[:N].max()  # (and not far above)
+
+
 def test_kick_mode_conserves_total_momentum():
     p = dilute(alpha=0.8, mass_ratio=2.5, lam=2.0)
     cfg = dsmc.make_config(p, particles=300, tracers=1, kick=True, max_lag=100)
@@ -72,49 +86,65 @@ def test_kick_mode_conserves_total_momentum():
     np.testing.assert_allclose(total(s), total(s0), atol=1e-11)
 
 
-def test_same_candidates_as_a_sequential_loop():
+@pytest.mark.parametrize("kick", [False, True])
+def test_same_candidates_as_a_sequential_loop(kick):
     """The parallel rounds give exactly the result of processing the slots one by one."""
     p = dilute(alpha=0.7, mass_ratio=2.0, lam=1.5)
-    # a long step (dt = tau) on few particles: many candidates share a particle
-    cfg = dsmc.make_config(p, particles=40, tracers=8, max_lag=10, steps_per_collision=1)
+    # a long step (dt = tau) on few particles: many candidates share a particle, and the
+    # candidates need several chunks
+    cfg = dsmc.make_config(
+        p, particles=40, tracers=1 if kick else 8, kick=kick, max_lag=10, steps_per_collision=1
+    )
+    cfg = dataclasses.replace(cfg, width_gg=16, width_tg=4)
     s = dsmc.init(p, cfg, jax.random.PRNGKey(5))
+    s = dataclasses.replace(s, carry=jnp.array([0.7, 0.2]))
     key = jax.random.PRNGKey(6)
-    v, vt, n_gg, n_tg, bad = dsmc._collide_all(s, cfg, key)
-    # the same draws, processed sequentially in numpy
-    m, N, N0, Kg, Kt = s.model, cfg.particles, cfg.tracers, cfg.capacity_gg, cfg.capacity_tg
-    V = np.concatenate([np.asarray(s.v), np.asarray(s.vt)])
-    vmax, vtmax = np.sqrt((V[:N] ** 2).sum(1).max()), np.sqrt((V[N:] ** 2).sum(1).max())
-    w, w0 = 2 * vmax + 2 * float(m.delta), vtmax + vmax + 2 * float(m.delta0)
-    k1, k2 = jax.random.split(key)
-    ag, bg, ug = map(np.asarray, dsmc._candidates(k1, Kg, N, N, True))
-    at, bt, ut = map(np.asarray, dsmc._candidates(k2, Kt, N0, N, False))
-    q = [float(m.rate_gg) * w / Kg, float(m.rate_tg) * w0 / Kt]
+    vel, tally, carry = dsmc._collide_all(s, cfg, key)
+    # the same draws, processed one by one in numpy
+    m, N, Kg, Kt = s.model, cfg.particles, cfg.width_gg, cfg.width_tg
+    V = np.array(s.vel)
+    bound = np.sqrt(np.asarray(s.speed2_bound))
+    w, w0 = 2 * bound[0] + 2 * float(m.delta), bound[1] + bound[0] + 2 * float(m.delta0)
+    expected = np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]) + [0.7, 0.2]
+    n = np.floor(expected)
     hits = [0, 0]
-    slots = [(ag[i], bg[i], ug[i], 0, w) for i in range(Kg)] + [
-        (N + at[i], bt[i], ut[i], 1, w0) for i in range(Kt)
-    ]
-    for a, b, u, kind, maj in slots:
-        if not u < q[kind]:
-            continue
-        g = V[a] - V[b]
-        speed = np.sqrt(g @ g)
-        r = u / q[kind] * maj
-        if not r < speed:
-            continue
-        sig = np.asarray(dsmc._unit_vector(g, speed, 2 * r / speed - 1))
-        if kind == 0:
-            V[a], V[b] = map(
-                np.asarray, dsmc.collide_gas(V[a], V[b], sig, float(m.alpha), float(m.delta))
-            )
-        else:
-            V[a] = np.asarray(
-                dsmc.collide_tracer(
-                    V[a], V[b], sig, float(m.alpha0), float(m.delta0), float(m.M), float(m.M0)
-                )[0]
-            )
-        hits[kind] += 1
-    assert hits[0] > 3 and (hits[0], hits[1]) == (int(n_gg), int(n_tg))
-    np.testing.assert_allclose(np.concatenate([v, vt]), V, rtol=1e-13, atol=1e-14)
+    for c in range(int(max(np.ceil(n[0] / Kg), np.ceil(n[1] / Kt)))):
+        a, b, u = map(np.asarray, dsmc._draw(jax.random.fold_in(key, c), cfg))
+        for k in range(Kg + Kt):
+            kind, index = (0, c * Kg + k) if k < Kg else (1, c * Kt + k - Kg)
+            if index >= n[kind]:
+                continue
+            g = V[a[k]] - V[b[k]]
+            speed = np.sqrt(g @ g)
+            r = u[k] * (w if kind == 0 else w0)
+            if not r < speed:
+                continue
+            sig = np.asarray(dsmc._unit_vector(g, speed, 2 * r / speed - 1))
+            if kind == 0:
+                new = collide_gas(V[a[k]], V[b[k]], sig, float(m.alpha), float(m.delta))
+            else:
+                new = collide_tracer(
+                    V[a[k]],
+                    V[b[k]],
+                    sig,
+                    float(m.alpha0),
+                    float(m.delta0),
+                    float(m.M),
+                    float(m.M0),
+                )
+                new = new if kick else (new[0], V[b[k]])
+            V[a[k]], V[b[k]] = map(np.asarray, new)
+            hits[kind] += 1
+    assert n[0] > Kg  # several chunks
+    assert hits[0] > 3 and hits[1] > (0 if kick else 3)
+    assert (hits[0], hits[1]) == (int(tally.gg), int(tally.tg))
+    np.testing.assert_allclose(vel, V, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(carry, expected - n, rtol=1e-12)
+    # the running moments (Σ|v|², Σ|v|⁴ of the gas, Σ|v|² of the tracers) follow the velocities
+    v2, v2_0 = np.sum(V**2, 1), np.sum(np.asarray(s.vel) ** 2, 1)
+    change = [np.sum(v2[:N] - v2_0[:N]), np.sum(v2[:N] ** 2 - v2_0[:N] ** 2)]
+    change += [np.sum(v2[N:] - v2_0[N:])]
+    np.testing.assert_allclose(tally.moments, change, rtol=1e-10)
 
 
 def test_elastic_collision_frequency_is_enskog():
@@ -148,12 +178,12 @@ def test_elastic_tracer_diffusion_matches_first_sonine():
         dilute(alpha=1.0),
         particles=500,
         tracers=4000,
-        replicas=2,
-        collision_times=400,
+        replicas=8,  # (four seeds: +1.8…+3.1% ± 0.6%; with 2 replicas of 400 τ, ± 1%)
+        collision_times=200,
         equilibration=5,
     )
     r = res[0]
-    assert r["D0_err"] < 0.012 * r["D0"]
+    assert r["D0_err"] < 0.008 * r["D0"]
     assert abs(r["D0"] / r["theory_D0"] - 1) < 0.05
 
 

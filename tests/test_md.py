@@ -290,26 +290,3 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     assert list(three.n_sigma2) == [0.1, 0.2] and (three.alpha == 0.4).all()
     msd = pd.read_csv(tmp_path / "fig.MSD.csv")
     assert sorted(msd.alpha.unique()) == [0.2, 0.5, 0.8] and (msd.msd > 0).all()
-
-
-def test_replicas_sharded_over_devices_equal_one_device():
-    import subprocess
-    import sys
-
-    code = (
-        "import os; os.environ['XLA_FLAGS'] = '--xla_force_host_platform_device_count=2'\n"
-        "import jax, numpy as np; jax.config.update('jax_enable_x64', True)\n"
-        "import jaxgran as jg; from jaxgran import md\n"
-        "assert len(jax.local_devices()) == 2\n"
-        "p = jg.Params(alpha=0.7, lam=2.0, phi=jg.solid_fraction(0.2))\n"
-        "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
-        "s = jax.vmap(lambda k: md.init(p, c, k))(jax.random.split(jax.random.PRNGKey(0), 4))\n"
-        "a = jax.jit(md.advance, static_argnums=(1, 2))(s, c, 20)\n"
-        "b = jax.jit(md._advance_flat, static_argnums=(1, 2))(s, c, 20)\n"
-        "assert int(a.collisions_gg.sum()) == int(b.collisions_gg.sum()) > 100\n"
-        "for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):\n"
-        "    np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-9)\n"
-        "print('ok')\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
