@@ -31,8 +31,23 @@ class LagGrid:
     @property
     def max_matches(self):
         """The most time origins whose age is on the lag grid at any one tick."""
-        lags, e = set(self.lags), self.origin_every
-        return max(sum((r + m * e) in lags for m in range(self.origins)) for r in range(e))
+        return self.matches.shape[1]
+
+    @property
+    def matches(self):
+        """(origin_every, S, 2) int table: at a tick k with k mod origin_every = ρ, the origins
+        made m = 0, 1, … periods ago have ages ρ + m·origin_every; row ρ lists (m, lag index)
+        for the ages on the lag grid (m = −1: padding)."""
+        e, index = self.origin_every, {lag: i for i, lag in enumerate(self.lags) if lag > 0}
+        rows = [
+            [(m, index[r + m * e]) for m in range(self.origins) if r + m * e in index]
+            for r in range(e)
+        ]
+        S = max(1, max(len(row) for row in rows))
+        table = np.full((e, S, 2), -1, np.int32)
+        for r, row in enumerate(rows):
+            table[r, : len(row)] = np.reshape(row, (-1, 2))
+        return table
 
 
 # XLA's CPU backend hands some reductions to YNNPACK, which is several times slower on the
@@ -87,18 +102,13 @@ def msd_record(msd, k, r, grid: LagGrid):
     new_origin = k % grid.origin_every == 0
     origin_r = origin_r.at[slot].set(jnp.where(new_origin, r, origin_r[slot]))
     origin_step = origin_step.at[slot].set(jnp.where(new_origin, k, origin_step[slot]))
-    lag = k - origin_step  # (K,)
-    table = np.full(max(grid.lags) + 2, -1, np.int32)  # lag -> its index on the grid, or -1
-    table[list(grid.lags)] = np.arange(len(grid.lags))
-    idx = jnp.asarray(table)[jnp.clip(lag, 0, table.size - 1)]
-    match = (origin_step >= 0) & (lag > 0) & (idx >= 0)
-    K = grid.origins
-    sel = jnp.nonzero(match, size=grid.max_matches, fill_value=K)[0]
-    ok = sel < K
-    sel = jnp.minimum(sel, K - 1)
+    K, e = grid.origins, grid.origin_every
+    m, lag_index = jnp.asarray(grid.matches)[k % e].T  # (S,): see LagGrid.matches
+    sel = (slot - m) % K
+    ok = (m >= 0) & (origin_step[sel] == k - (k % e + m * e)) & (origin_step[sel] >= 0)
     d = r[None] - origin_r[sel]
     d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: see kinetic_moments
-    col = jnp.where(ok, idx[sel], len(grid.lags))  # out of bounds: dropped
+    col = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
     msd_sum = msd_sum.at[:, col].add(d2.T, mode="drop")
     msd_count = msd_count.at[col].add(jnp.ones_like(col, msd_count.dtype), mode="drop")
     return origin_r, origin_step, msd_sum, msd_count
