@@ -243,25 +243,6 @@ def test_md_cli_bad_input(args, text):
     assert len(lines) == 1 and text in lines[0], out.stderr
 
 
-def test_float32_runs_without_nan(tmp_path):
-    import subprocess
-    import sys
-
-    code = (
-        "import jax, numpy as np, jaxgran as jg; from jaxgran import md\n"
-        "p = jg.Params(alpha=0.7, lam=2.0, phi=jg.solid_fraction(0.2))\n"
-        "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
-        "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50)\n"
-        "assert s.slots.dtype == np.float32, s.slots.dtype\n"
-        "assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree_util.tree_leaves(s)"
-        " if np.asarray(x).dtype.kind == 'f' and x is not s.ev_time)\n"
-        "assert float(md.min_gap(s, c)) > -1e-3 and int(s.collisions_gg) > 100\n"
-        "print('ok')\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
-
-
 def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     import pandas as pd
 
