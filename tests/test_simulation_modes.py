@@ -30,7 +30,8 @@ FLOAT32 = {
     ),
     "dsmc": (
         "c = dsmc.make_config(p, particles=300, tracers=8, max_lag=20)\n"
-        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421)\n"  # (21 steps after an exact recomputation)
+        # 421 steps: 21 after the last exact recomputation of the moments
+        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421)\n"
         "assert s.vel.dtype == np.float32 and int(s.violations) == 0\n"
         "m = s.moments; v2 = np.sum(np.asarray(s.vel, float) ** 2, 1)\n"
         "np.testing.assert_allclose(m, [v2[:300].sum(), (v2[:300] ** 2).sum(), v2[300:].sum()],"
