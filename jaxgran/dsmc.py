@@ -390,6 +390,12 @@ def _round(V, cand, pending, seen, m: Model, config: Config):
     return V, pending & ~ready, seen
 
 
+def _unseen(n, dtype):
+    """``seen`` of :func:`_round` before any round: (hit, bad, Δ|v|², Δ|v|⁴, new |v|²)."""
+    no, zero = jnp.zeros(n, bool), jnp.zeros(2 * n, dtype)
+    return no, no, zero, zero, zero
+
+
 def _tally(seen, cand, config: Config) -> _Tally:
     a, b, _, _, tracer = cand
     hits, bad, d2, d4, top = seen
@@ -447,12 +453,10 @@ def _collide_all(s: State, config: Config, key, axes=()):
 
     def rounds(V, cand, pending):
         """Dependency rounds until every pending candidate of ``cand`` is done."""
-        n = pending.shape[0]
-        no, zero = jnp.zeros(n, bool), jnp.zeros(2 * n, V.dtype)
         V, _, seen = jax.lax.while_loop(
             lambda x: _any(x[1], axes),
             lambda x: _round(x[0], cand, x[1], x[2], m, config),
-            (V, pending, (no, no, zero, zero, zero)),
+            (V, pending, _unseen(pending.shape[0], V.dtype)),
         )
         return V, _tally(seen, cand, config)
 
@@ -471,19 +475,16 @@ def _collide_all(s: State, config: Config, key, axes=()):
         a, b, u = _draw(jax.random.fold_in(key, c), config)
         cand = (a, b, u * majorant, majorant, tracer)
         pending = c * jnp.where(tracer, Kt, Kg) + index < limit
-        no, zero = jnp.zeros(Kg + Kt, bool), jnp.zeros(2 * (Kg + Kt), V.dtype)
-        V, pending, seen = _round(V, cand, pending, (no, no, zero, zero, zero), m, config)
+        V, pending, seen = _round(V, cand, pending, _unseen(Kg + Kt, V.dtype), m, config)
         tally = _add(tally, _tally(seen, cand, config))
         V, _, _, tally = jax.lax.while_loop(
             lambda x: _any(x[2], axes), leftover, (V, cand, pending, tally)
         )
         return V, c + 1, tally
 
-    i, f = jnp.zeros((), jnp.int32), jnp.zeros(2, s.vel.dtype)
+    i, f = jnp.zeros((), jnp.int32), jnp.zeros(3, s.vel.dtype)
     V, _, tally = jax.lax.while_loop(
-        lambda x: _any(x[1] < chunks, axes),
-        chunk,
-        (s.vel, jnp.zeros((), jnp.int32), _Tally(i, i, i, jnp.zeros(3, s.vel.dtype), f)),
+        lambda x: _any(x[1] < chunks, axes), chunk, (s.vel, i, _Tally(i, i, i, f, f[:2]))
     )
     return V, tally, expected - n_cand
 
