@@ -141,8 +141,9 @@ class State:
 
 def _typical_speeds(p, particles, tracers):
     """Speeds (units v0 = 1) that the largest of N gas (N0 tracer) speeds stays below in all
-    but ~2% of steps: |v|² is exponential with mean 1 (γ0/μ for tracers), and the largest of
-    N such has mean ln N + 0.58 and standard deviation 1.28; the chunk widths are set there."""
+    but ~4% of steps: |v|² is exponential with mean 1 (γ0/μ for tracers), and the largest of N
+    such has mean ln N + 0.58 and standard deviation 1.28 (Gumbel); the speeds are at its mean
+    + 2 standard deviations, and the chunk widths are set there."""
     g0 = np.asarray(tracer.gamma0(p))
     v_gas = math.sqrt(math.log(particles) + 0.58 + 2 * 1.28)
     v_tr = np.sqrt(g0 / np.asarray(p.mass_ratio) * (math.log(tracers) + 0.58 + 2 * 1.28))
@@ -245,8 +246,7 @@ def init(p: Params, config: Config, key) -> State:
         State(
             model=m,
             vel=vel,
-            speed2_bound=_speed2_max(vel, config),
-            moments=_moments(vel, config),
+            **_exact_sums(vel, config),
             carry=jnp.zeros(2),
             rt=jnp.zeros_like(vt),
             key=key,
@@ -288,18 +288,16 @@ def _fresh_observables(s: State, config: Config) -> State:
     )
 
 
-def _speed2_max(vel, config):
-    """The largest |v|² of the gas and of the tracers."""
+def _exact_sums(vel, config) -> dict:
+    """The State fields that collisions keep up to date, computed afresh from ``vel``: the
+    largest |v|² of the gas and of the tracers (``speed2_bound``), Σ|v|² and Σ|v|⁴ over the
+    gas and Σ|v|² over the tracers (``moments``)."""
     v2 = vel[:, 0] ** 2 + vel[:, 1] ** 2
-    N = config.particles
-    return jnp.stack([jnp.max(v2[:N]), jnp.max(v2[N:])])
-
-
-def _moments(vel, config):
-    """Σ|v|² and Σ|v|⁴ over the gas, Σ|v|² over the tracers."""
-    v2 = vel[:, 0] ** 2 + vel[:, 1] ** 2
-    gas = v2[: config.particles]
-    return jnp.stack([jnp.sum(gas), jnp.sum(gas**2), jnp.sum(v2[config.particles :])])
+    gas, tracers = v2[: config.particles], v2[config.particles :]
+    return dict(
+        speed2_bound=jnp.stack([jnp.max(gas), jnp.max(tracers)]),
+        moments=jnp.stack([jnp.sum(gas), jnp.sum(gas**2), jnp.sum(tracers)]),
+    )
 
 
 def _draw(key, config: Config):
@@ -515,9 +513,7 @@ def step(s: State, config: Config, axes=()) -> State:
     )
     s = jax.lax.cond(
         _any(k % config.steps_per_collision == 0, axes),
-        lambda s: dataclasses.replace(
-            s, speed2_bound=_speed2_max(s.vel, config), moments=_moments(s.vel, config)
-        ),
+        lambda s: dataclasses.replace(s, **_exact_sums(s.vel, config)),
         lambda s: s,
         s,
     )
