@@ -1,16 +1,16 @@
 """Benchmark: event-driven MD, events and collisions per second, N = 4000 gas disks.
 
 For nσ² = 0.1 and 0.4 (α = 0.8, λ = 1, ω = μ = 1, 4 tracers: mechanically equal to the gas),
-one replica and an ensemble of replicas run in lockstep in one compiled call, against a
-sequential reference of the same algorithm (the same cell slots, per-particle earliest event
-with stale-event detection, two-level minimum) compiled with numba, started from the same
-state. Each configuration runs in its own subprocess so that its peak memory (max RSS) is its
-own; compilation is excluded from the rates (a warm-up chunk runs first). Ratios are against
-the numba reference of the same run. The largest ensemble also runs sharded over one XLA host
-device per core (as the CLI does).
+one replica and an ensemble of replicas, with both engines of ``jaxgran.md``: "numba" (each
+replica sequential, the replicas in parallel threads: the chunk loop of ``md.run``) and "jax"
+(the replicas in lockstep in one compiled ``vmap`` loop; the largest ensemble also sharded
+over one XLA host device per core, as the CLI does). The baseline is a minimal sequential
+reference of the same algorithm for this one-species gas (the same cell slots, per-particle
+earliest event with stale-event detection, two-level minimum) compiled with numba, started
+from the same state. Each configuration runs in its own subprocess so that its peak memory
+(max RSS) is its own; compilation is excluded from the rates (a warm-up chunk runs first).
 
 Usage: python benchmarks/bench_md.py [--samples 100] [--replicas 1 64] [--densities 0.1 0.4]
-Needs numba (benchmark-only): pip install numba
 """
 
 import argparse
@@ -26,7 +26,7 @@ import numpy as np
 N, N0, ALPHA, LAM = 4000, 4, 0.8, 1.0
 
 
-def start(replicas, n_sigma2, samples):
+def start(replicas, n_sigma2, samples, engine="jax"):
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -37,17 +37,17 @@ def start(replicas, n_sigma2, samples):
     cfg = md.make_config(p, particles=N, tracers=N0, max_lag=samples)
     keys = jax.random.split(jax.random.PRNGKey(0), replicas)
     state = jax.jit(jax.vmap(lambda k: md.init(p, cfg, k)))(keys)
-    state = md._advance_jit(state, cfg, samples)  # compile + warm up (and melt the lattice)
+    advance = md._numba_chunks(cfg) if engine == "numba" else md._jax_chunks(cfg)
+    for _ in range(2 if engine == "numba" else 1):  # numba: until its two host buffers exist
+        state = advance(state, samples)  # compile + warm up (and melt the lattice)
     jax.block_until_ready(state)
-    return state, cfg
+    return state, cfg, advance
 
 
-def worker(replicas, n_sigma2, samples):
+def worker(engine, replicas, n_sigma2, samples):
     import jax
 
-    from jaxgran import md
-
-    state, cfg = start(replicas, n_sigma2, samples)
+    state, cfg, advance = start(replicas, n_sigma2, samples, engine)
 
     def counts(s):
         coll = sum(int(np.sum(x)) for x in (s.collisions_gg, s.collisions_tg, s.collisions_tt))
@@ -55,7 +55,7 @@ def worker(replicas, n_sigma2, samples):
 
     c0, e0 = counts(state)
     t0 = time.perf_counter()
-    state = md._advance_jit(state, cfg, samples)
+    state = advance(state, samples)
     jax.block_until_ready(state)
     wall = time.perf_counter() - t0
     c1, e1 = counts(state)
@@ -66,7 +66,7 @@ def worker(replicas, n_sigma2, samples):
 def numba_worker(n_sigma2, samples):
     import numba
 
-    state, cfg = start(1, n_sigma2, samples)
+    state, cfg, _ = start(1, n_sigma2, samples)
     G, C, B = cfg.grid, cfg.capacity, cfg.block
     L, a = float(state.model.box[0]), float(state.model.cell[0])
     alpha, delta = ALPHA, float(state.model.delta[0])
@@ -196,7 +196,9 @@ def numba_worker(n_sigma2, samples):
 
 def child(kind, replicas, n_sigma2, samples):
     out = (
-        numba_worker(n_sigma2, samples) if kind == "numba" else worker(replicas, n_sigma2, samples)
+        numba_worker(n_sigma2, samples)
+        if kind == "reference"
+        else worker(kind, replicas, n_sigma2, samples)
     )
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(out))
@@ -224,18 +226,19 @@ def main():
 
     for n in args.densities:
         base = None
-        runs = [("numba", 1, 1)] + [("jax", r, 1) for r in sorted(args.replicas)]
+        runs = [("reference", 1, 1)]
+        runs += [(engine, r, 1) for engine in ("numba", "jax") for r in sorted(args.replicas)]
         runs += [("jax", max(args.replicas), cores)] if cores > 1 else []
         for kind, r, devices in runs:
             out = spawn(kind, r, n, devices)
             rate, ev = out["collisions"] / out["wall_s"], out["events"] / out["wall_s"]
             base = base or rate
-            name = "numba sequential" if kind == "numba" else f"jaxgran, {r:>3} replica(s)"
+            name = "numba reference" if kind == "reference" else f"{kind} engine, {r:>3} replica(s)"
             name += f" on {devices} host devices" if devices > 1 else ""
             print(
                 f"n sigma^2 = {n:g}, {name}: {rate:>10,.0f} collisions/s ({ev:,.0f} events/s; "
                 f"{out['collisions']:,} collisions in {out['wall_s']:.2f} s), "
-                f"{rate / base:.2f}x numba, peak RSS {out['peak_rss_mb']:.0f} MB, "
+                f"{rate / base:.2f}x reference, peak RSS {out['peak_rss_mb']:.0f} MB, "
                 f"cell overflows {out['overflow']}"
             )
     print("aim: >= 1e6 collisions/s for the ensemble on this CPU")

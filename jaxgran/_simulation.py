@@ -107,17 +107,21 @@ def msd_record(msd, k, r, grid: LagGrid):
     sel = (slot - m) % K
     ok = (m >= 0) & (origin_step[sel] == k - (k % e + m * e)) & (origin_step[sel] >= 0)
     d = r[None] - origin_r[sel]
-    d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: see kinetic_moments
+    d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: summing an axis of 2 is slow
     col = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
     msd_sum = msd_sum.at[:, col].add(d2.T, mode="drop")
     msd_count = msd_count.at[col].add(jnp.ones_like(col, msd_count.dtype), mode="drop")
     return origin_r, origin_step, msd_sum, msd_count
 
 
-def kinetic_moments(v, mass=1.0):
-    """Temperature T = m⟨v²⟩/2 and kurtosis a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) of velocities ``v``."""
-    v2 = v[..., 0] ** 2 + v[..., 1] ** 2  # (not a sum over the axis: slow on XLA's CPU backend)
-    return 0.5 * mass * jnp.mean(v2), jnp.mean(v2**2) / (2.0 * jnp.mean(v2) ** 2) - 1.0
+def temperature(v2, mass=1.0):
+    """T = m⟨v²⟩/2 (d = 2) from the mean square speed ``v2`` = ⟨v²⟩."""
+    return 0.5 * mass * v2
+
+
+def kurtosis(v2, v4):
+    """a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) from the means ``v2`` = ⟨v²⟩ and ``v4`` = ⟨v⁴⟩."""
+    return v4 / (2.0 * v2**2) - 1.0
 
 
 def fit_D0(

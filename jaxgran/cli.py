@@ -179,7 +179,7 @@ def _dsmc(args):
 def _md(args):
     from . import md
 
-    _simulate(args, md, "MD", samples_per_collision=args.samples_per_collision)
+    _simulate(args, md, "MD", samples_per_collision=args.samples_per_collision, engine=args.engine)
 
 
 def _add_simulation(parser, tracers, density_required=False):
@@ -270,6 +270,13 @@ def build_parser():
         type=int,
         default=10,
         help="MSD and temperature samples per mean free time (default 10)",
+    )
+    mdp.add_argument(
+        "--engine",
+        choices=("numba", "jax"),
+        default="numba",
+        help="event loop: numba (default; replicas in parallel threads) or jax (vmap lockstep); "
+        "both process the same events",
     )
     mdp.set_defaults(run=_md)
     return parser

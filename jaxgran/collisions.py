@@ -6,7 +6,7 @@ at contact it points from particle 1 to particle 2 while they approach.
 
 import jax.numpy as jnp
 
-__all__ = ["collide_gas", "collide_tracer", "normal_velocity"]
+__all__ = ["collide_gas", "collide_tracer", "impulse", "normal_velocity"]
 
 
 def normal_velocity(v1, v2, sigma):
@@ -21,9 +21,15 @@ def collide_gas(v1, v2, sigma, alpha, delta):
     return v1 - dv, v2 + dv
 
 
+def impulse(g_n, alpha, delta):
+    """j = (1+α)(σ̂·g12) + 2Δ of Eqs. (2.2.1bis)–(2.2.2bis): the momentum exchanged along σ̂ is
+    j m m0/(m + m0). Plain arithmetic, so the numba MD engine compiles this same function."""
+    return (1.0 + alpha) * g_n + 2.0 * delta
+
+
 def collide_tracer(v1, v2, sigma, alpha0, delta0, M, M0):
     """Eqs. (2.2.1bis)–(2.2.2bis): tracer (1) – gas (2) collision, with M = m/(m0+m) and
     M0 = m0/(m0+m): v1' = v1 − M j σ̂, v2' = v2 + M0 j σ̂, j = (1+α0)(σ̂·g12) + 2Δ0, so that
     (σ̂·g12') = −α0(σ̂·g12) − 2Δ0 (Eq. 2.2.4bis). With M = M0 = ½ it is Eqs. (1.1)–(1.2)."""
-    j = (1.0 + alpha0) * normal_velocity(v1, v2, sigma) + 2.0 * delta0
+    j = impulse(normal_velocity(v1, v2, sigma), alpha0, delta0)
     return v1 - M * j * sigma, v2 + M0 * j * sigma

@@ -54,12 +54,14 @@ from ._simulation import (
     batch_points,
     common_observables,
     default_groups,
+    kurtosis,
     lockstep,
     log_lags,
     msd_empty,
     msd_record,
     results,
     simulate,
+    temperature,
 )
 from .checks import check_params, require
 from .collisions import collide_tracer
@@ -524,10 +526,9 @@ def _observe(s: State, config: Config) -> State:
     origin_r, origin_step, msd_sum, msd_count = msd_record(
         (s.origin_r, s.origin_step, s.msd_sum, s.msd_count), s.step, s.rt, config
     )
-    N = config.particles
-    v2, v4 = s.moments[0] / N, s.moments[1] / N
-    T, a2 = 0.5 * v2, v4 / (2.0 * v2**2) - 1.0  # as kinetic_moments, from the running sums
-    T0 = 0.5 * s.model.mass_ratio * s.moments[2] / config.tracers
+    v2, v4 = s.moments[0] / config.particles, s.moments[1] / config.particles
+    T, a2 = temperature(v2), kurtosis(v2, v4)
+    T0 = temperature(s.moments[2] / config.tracers, s.model.mass_ratio)
     return dataclasses.replace(
         s,
         origin_r=origin_r,

@@ -52,13 +52,14 @@ from ._simulation import (
     batch_points,
     common_observables,
     default_groups,
-    kinetic_moments,
+    kurtosis,
     lockstep,
     log_lags,
     msd_empty,
     msd_record,
     results,
     simulate,
+    temperature,
 )
 from .checks import check_params, require
 from .collisions import collide_tracer
@@ -574,13 +575,22 @@ def positions(s: State, t=None):
 
 
 def _observe(s: State, config: Config, t) -> State:
+    """Sample the observables at time ``t`` (the JAX engine's side of :func:`_record`)."""
     N = config.particles
     r, v, t_ref = per_particle(s)
     rt = r[N:] + v[N:] * (t - t_ref[N:])[:, None] + s.model.box * s.image[N:]
+    v2 = v[:, 0] ** 2 + v[:, 1] ** 2
+    means = jnp.stack([jnp.mean(v2[:N]), jnp.mean(v2[:N] ** 2), jnp.mean(v2[N:])])
+    return _record(s, config, rt, means)
+
+
+def _record(s: State, config: Config, rt, means) -> State:
+    """Add one sample, the tracers' unwrapped positions ``rt`` (N0, 2) and ``means`` =
+    (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers), to the MSD and the running sums of T, T0,
+    a2 and T_mix = (N T + N0 T0)/(N + N0) (both engines)."""
     msd = msd_record((s.origin_r, s.origin_step, s.msd_sum, s.msd_count), s.tick, rt, config)
-    T, a2 = kinetic_moments(v[:N])
-    T0, _ = kinetic_moments(v[N:], s.model.mass_ratio)
-    Tmix = 0.5 * jnp.mean(_masses(s.model, config) * jnp.sum(v**2, axis=-1))
+    T, a2 = temperature(means[0]), kurtosis(means[0], means[1])
+    T0 = temperature(means[2], s.model.mass_ratio)
     return dataclasses.replace(
         s,
         origin_r=msd[0],
@@ -591,7 +601,7 @@ def _observe(s: State, config: Config, t) -> State:
         samples=s.samples + 1,
         T_sum=s.T_sum + T,
         T0_sum=s.T0_sum + T0,
-        Tmix_sum=s.Tmix_sum + Tmix,
+        Tmix_sum=s.Tmix_sum + (config.particles * T + config.tracers * T0) / config.total,
         a2_sum=s.a2_sum + a2,
     )
 
@@ -630,16 +640,83 @@ def _advance_flat(flat: State, config: Config, n_samples: int) -> State:
     return jax.vmap(lambda x: _sync(x, n_samples * x.model.dt_sample))(flat)
 
 
-def advance(s: State, config: Config, n_samples: int) -> State:
+def advance(s: State, config: Config, n_samples: int, engine: str = "jax") -> State:
     """Run ``n_samples`` sampling intervals (states with any leading batch axes: replicas,
-    parameter points), then synchronise the clocks. Each interval processes, in lockstep over
-    the batch, every event before its end, then samples the observables; the batch is split
-    over the local devices (:func:`_simulation.lockstep`)."""
+    parameter points), then synchronise the clocks. Each interval processes every event before
+    its end, then samples the observables. ``engine="jax"``: traceable, the batch in lockstep
+    (``vmap``) and split over the local devices (:func:`_simulation.lockstep`);
+    ``engine="numba"``: the same events by :mod:`jaxgran._md_numba` (concrete states only,
+    each replica sequential, the replicas in parallel threads), then the same :func:`_record`."""
+    if engine == "numba":
+        return _advance_numba(s, config, n_samples)
+    if engine != "jax":
+        raise ValueError(f"engine must be 'jax' or 'numba', got {engine!r}")
     run = functools.partial(_advance_flat, config=config, n_samples=n_samples)
     return lockstep(run, s, s.clock.shape)
 
 
-_advance_jit = jax.jit(advance, static_argnums=(1, 2), compiler_options=COMPILER_OPTIONS)
+_advance_jit = jax.jit(advance, static_argnums=(1, 2, 3), compiler_options=COMPILER_OPTIONS)
+
+
+_PARTICLE_FIELDS = ("slots", "members", "cell", "slot", "image", "count", "ev_time", "ev_kind",
+                   "ev_partner", "ev_count", "block_min", "block_arg")  # fmt: skip
+
+
+def _advance_numba(s: State, config: Config, n_samples: int, out=None, host=False) -> State:
+    """:func:`advance` with ``engine="numba"``; the input is never modified. The particle arrays
+    are copied into ``out`` (a dict of flat host arrays of the same shapes, e.g. of a state no
+    longer needed) if given, else into new arrays; ``host``: return them as those NumPy arrays
+    (no copy back into JAX arrays)."""
+    from . import _md_numba  # numba compiles it on first use (cached on disk)
+
+    batch = s.clock.shape
+    flat = jax.tree_util.tree_map(lambda x: np.asarray(x).reshape((-1,) + x.shape[len(batch) :]), s)
+    out = out or {f: np.empty_like(getattr(flat, f)) for f in _PARTICLE_FIELDS}
+    for f in _PARTICLE_FIELDS:
+        np.copyto(out[f], getattr(flat, f))
+    flat = dataclasses.replace(flat, **out)
+    new, rt, means = _md_numba.advance(flat, config, n_samples)
+    light = {f: getattr(flat, f) for f in _OBSERVABLES + ("model",)}
+    light = _records(dict(light, **new), rt, means, config)
+    keep = (lambda x: x) if host else jnp.asarray
+    flat = dataclasses.replace(flat, **{f: keep(out[f]) for f in _PARTICLE_FIELDS}, **light)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+
+
+def _jax_chunks(config: Config):
+    return lambda s, n: _advance_jit(s, config, n)
+
+
+def _numba_chunks(config: Config):
+    """``advance(s, n)`` for :func:`run` with the numba engine: each chunk writes into the host
+    arrays of the chunk before last (two sets in turn), so no chunk allocates (fresh pages cost
+    more than the copy) and the state that a Ctrl-C leaves to the checkpoint stays whole."""
+    spare = []
+
+    def advance_chunk(s, n):
+        new = _advance_numba(s, config, n, out=spare.pop() if spare else None, host=True)
+        if isinstance(s.slots, np.ndarray):  # a state of the host arrays of the chunk before
+            b = len(s.clock.shape)
+            spare.append({f: getattr(s, f).reshape((-1,) + getattr(s, f).shape[b:])
+                          for f in _PARTICLE_FIELDS})  # fmt: skip
+        return new
+
+    return advance_chunk
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _records(light: dict, rt, means, config: Config) -> dict:
+    """:func:`_record` the numba engine's samples (R, n, …) in order into the observables
+    ``light`` (State fields; the particles are already synchronised, only the observed time
+    moves on here)."""
+
+    def one(x, rt, means):
+        x = State(**{f: x.get(f) for f in State.__dataclass_fields__})
+        x = jax.lax.fori_loop(0, rt.shape[0], lambda k, y: _record(y, config, rt[k], means[k]), x)
+        x = dataclasses.replace(x, time=x.time + rt.shape[0] * x.model.dt_sample)
+        return {f: getattr(x, f) for f in light}
+
+    return jax.vmap(one)(light, rt, means)
 
 
 def _fresh_batched(s: State, config: Config) -> State:
@@ -706,17 +783,22 @@ def run(
     resume=None,
     lags=None,
     occupancy=1.0,
+    engine="numba",
 ):
     """Run the MD at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points,
     φ > 0) for ``equilibration`` then ``collision_times`` mean free times τ, ``replicas``
-    independent replicas per point, all in one compiled lockstep loop, in chunks of
-    ``chunk_collisions`` τ. Returns ``(results, state, config)``: one dict per point of
+    independent replicas per point, in chunks of ``chunk_collisions`` τ, by ``engine``
+    (:func:`advance`): "numba" (default; the replicas in parallel threads) or "jax" (one
+    compiled lockstep loop, split over the local devices); both process the same events.
+    Returns ``(results, state, config)``: one dict per point of
     :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4), ``theory_p_star`` (Eq. 1.16),
     ``theory_delta_star`` (Eq. 1.17), ``wall_s`` and ``collisions_per_s`` (all collisions of
     the run over its wall time, compilation included). ``checkpoint``/``resume`` as in
     :func:`jaxgran.dsmc.run` (identical results). Raises ``RuntimeError`` if a cell
     overflowed or an interval hit ``max_events`` (the run is then invalid)."""
     points, n_points = batch_points(p, replicas, collision_times, equilibration)
+    if engine not in ("numba", "jax"):
+        raise ValueError(f"engine must be 'numba' or 'jax', got {engine!r}")
     spc = samples_per_collision
     config = make_config(
         points,
@@ -732,7 +814,7 @@ def run(
         points,
         n_points,
         init=lambda q, k: init(q, config, k),
-        advance=lambda s, n: _advance_jit(s, config, n),
+        advance=_numba_chunks(config) if engine == "numba" else _jax_chunks(config),
         fresh=lambda s: _fresh_jit(s, config),
         collisions=lambda s: int(
             np.sum(s.collisions_gg) + np.sum(s.collisions_tg) + np.sum(s.collisions_tt)

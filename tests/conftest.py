@@ -27,23 +27,24 @@ def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "jaxgran", *args], capture_output=True, text=True)
 
 
-def interrupted_and_resumed(module, p, kw, path, monkeypatch, interrupt_at):
+def interrupted_and_resumed(module, p, kw, path, monkeypatch, interrupt_at, chunk="_advance_jit"):
     """``module.run(p, **kw)`` straight through, and again with a checkpoint at ``path``,
-    interrupted (KeyboardInterrupt) in its ``interrupt_at``-th chunk, then resumed from it.
+    interrupted (KeyboardInterrupt) in its ``interrupt_at``-th chunk (the ``chunk`` function
+    of ``module`` that runs one), then resumed from it.
     Returns ((results, state) uninterrupted, (results, state) resumed)."""
     full, state_full, _ = module.run(p, **kw)
     calls = {"n": 0}
-    advance = module._advance_jit
+    advance = getattr(module, chunk)
 
-    def interrupted(*args):
+    def interrupted(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] == interrupt_at:
             raise KeyboardInterrupt
-        return advance(*args)
+        return advance(*args, **kwargs)
 
-    monkeypatch.setattr(module, "_advance_jit", interrupted)
+    monkeypatch.setattr(module, chunk, interrupted)
     with pytest.raises(KeyboardInterrupt):
         module.run(p, checkpoint=path, **kw)
-    monkeypatch.setattr(module, "_advance_jit", advance)
+    monkeypatch.setattr(module, chunk, advance)
     resumed, state_resumed, _ = module.run(p, resume=path, **kw)
     return (full, state_full), (resumed, state_resumed)

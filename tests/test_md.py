@@ -152,7 +152,47 @@ def test_same_seed_same_trajectory_and_vmap_equals_separate_runs():
         assert int(alone.collisions_gg) == int(batch.collisions_gg[k]) > 100
 
 
-def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch):
+def test_numba_engine_processes_the_same_events_as_the_jax_loop():
+    # tracers of another size, mass, α0 and λ, enough of them to collide among themselves
+    p = at(0.2, alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
+    config = md.make_config(p, particles=200, tracers=20, max_lag=20)
+    s0 = jax.vmap(lambda k: md.init(p, config, k))(jax.random.split(jax.random.PRNGKey(0), 3))
+    copy = jax.tree_util.tree_map(np.array, s0)
+    a = md._advance_jit(s0, config, 25)
+    b = md.advance(s0, config, 25, engine="numba")
+    # the stored predictions may differ (see jaxgran._md_numba), not the events processed
+    predictions = {"ev_time", "ev_kind", "ev_partner", "ev_count", "block_min", "block_arg",
+                   "stale", "clock"}  # fmt: skip
+    for f in set(md.State.__dataclass_fields__) - predictions:
+        for x, y in zip(*(jax.tree_util.tree_leaves(getattr(s, f)) for s in (a, b))):
+            x, y = np.asarray(x), np.asarray(y)
+            if x.dtype.kind == "f":  # (the same operations; chaos amplifies the summation order)
+                np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=f)
+            else:
+                np.testing.assert_array_equal(y, x, err_msg=f)
+    for x, y in zip(*(jax.tree_util.tree_leaves(s) for s in (s0, copy))):
+        np.testing.assert_array_equal(np.asarray(x), y)  # the input is left as it was
+    assert min(int(np.sum(getattr(b, f))) for f in ("collisions_gg", "collisions_tg",
+               "collisions_tt", "crossings", "stale")) > 0  # fmt: skip
+    b2 = md.advance(b, config, 5, engine="numba")  # its own stored events are valid ones
+    a2 = md._advance_jit(b, config, 5)
+    assert np.array_equal(a2.collisions_gg, b2.collisions_gg) and np.array_equal(a2.count, b2.count)
+    assert float(md.min_gap(jax.tree_util.tree_map(lambda x: x[0], b), config)) > -1e-9
+
+
+def test_numba_engine_stops_a_replica_whose_cell_overflows():
+    p = at(0.4)
+    config = md.make_config(p, particles=200, tracers=2, occupancy=4, capacity=6)
+    s0 = md.init(p, config, jax.random.PRNGKey(0))
+    assert int(s0.overflow) == 0
+    s = md.advance(s0, config, 100, engine="numba")
+    assert int(s.overflow) == 1 and int(s.stalls) == 0  # counted once, then no more events
+    s2 = md.advance(s, config, 10, engine="numba")
+    assert int(s2.collisions_gg) == int(s.collisions_gg) and int(s2.overflow) == 1
+
+
+@pytest.mark.parametrize("engine,chunk", [("numba", "_advance_numba"), ("jax", "_advance_jit")])
+def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch, engine, chunk):
     p = at(0.2, alpha=0.7, lam=2.0)
     kw = dict(
         particles=120,
@@ -162,11 +202,12 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch)
         equilibration=2,
         chunk_collisions=2,
         key=3,
+        engine=engine,
     )
     from conftest import interrupted_and_resumed
 
     (full, state_full), (resumed, state_resumed) = interrupted_and_resumed(
-        md, p, kw, tmp_path / "ck.pkl", monkeypatch, interrupt_at=3
+        md, p, kw, tmp_path / "ck.pkl", monkeypatch, interrupt_at=3, chunk=chunk
     )
     for a, b in zip(*(jax.tree_util.tree_leaves(x) for x in (state_full, state_resumed))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -191,6 +232,7 @@ def test_vectorized_over_parameter_points():
         (dict(p=jg.Params(alpha=0.8, phi=0.0)), r"density n sigma\^2 > 0"),
         (dict(p=at(0.1, alpha=1.3)), r"alpha must be in \(0, 1\]"),
         (dict(p=at(0.1, mass_ratio=-1.0)), "mass_ratio must be"),
+        (dict(engine="cuda"), "engine must be 'numba' or 'jax'"),
     ],
 )
 def test_bad_input(kw, text):
@@ -222,6 +264,8 @@ def test_md_cli_json_and_seed():
             "collisions_per_s", "p_star", "collision_frequency", "theory_D0"}  # fmt: skip
     assert keys <= set(r) and r["collisions"] > 300
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
+    jax_engine = json.loads(run_cli(*args, "--engine", "jax").stdout)  # the same events
+    assert jax_engine["collisions"] == r["collisions"] and jax_engine["crossings"] > 0
 
 
 @pytest.mark.parametrize(

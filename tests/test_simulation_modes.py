@@ -28,6 +28,13 @@ FLOAT32 = {
         "assert float(md.min_gap(s, c)) > -1e-3\n"
         "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.ev_time]\n"
     ),
+    "md-numba": (
+        "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
+        "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50, engine='numba')\n"
+        "assert s.slots.dtype == np.float32, s.slots.dtype\n"
+        "assert float(md.min_gap(s, c)) > -1e-3\n"
+        "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.ev_time]\n"
+    ),
     "dsmc": (
         "c = dsmc.make_config(p, particles=300, tracers=8, max_lag=20)\n"
         # 421 steps: 21 after the last exact recomputation of the moments
@@ -66,7 +73,7 @@ def test_replicas_sharded_over_devices_equal_one_device(module):
     )
 
 
-@pytest.mark.parametrize("module", ["md", "dsmc"])
+@pytest.mark.parametrize("module", ["md", "md-numba", "dsmc"])
 def test_float32_runs_without_nan(module):
     run(
         "import jax, numpy as np, jaxgran as jg; from jaxgran import dsmc, md\n"

@@ -1,0 +1,338 @@
+"""The event loop of :mod:`jaxgran.md` compiled with numba (``engine="numba"``).
+
+The algorithm of :func:`jaxgran.md._event` on the same state arrays: the cell slots, one
+earliest event per particle (a collision, made stale by the partner's collision counter, or
+the crossing of a cell wall), the same floating-point operations and tie-breaking (first
+minimum), so both engines process the same events in the same order and reach the same
+particle states to round-off. Each replica runs its events one after the other, the replicas
+in parallel threads (``prange``). What makes it faster than the JAX loop, beyond running one
+event at a time without padding:
+
+- a loop reads only the occupied slots of a cell (``used``: the slots up to its last member);
+- the earliest event comes from a tournament tree over the particles, not block minima;
+- each particle also keeps its earliest predicted collision (``col_*``), so after a crossing
+  only the 3 cells that enter its 3 × 3 block are searched (the particles of the other 6 that
+  have changed their motion since have predicted again themselves). The stored events may
+  then differ from the JAX loop's (a kept prediction can have gone stale), never the events
+  processed; the earliest collisions are predicted afresh at the start of each call;
+- the nearest image is a comparison (|dx| ≤ L always, so it equals dx − L·rint(dx/L)).
+
+At the end of each sampling interval the loop records what the observables need, the tracers'
+unwrapped positions and the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers), which
+:func:`jaxgran.md._record` adds to the MSD and the running sums (in JAX, for both engines);
+after the last interval it synchronises the clocks as :func:`jaxgran.md._sync` does.
+
+One difference, for invalid runs only: a cell overflow stops its replica (counted in
+``overflow``; ``md.run`` then raises), where the JAX loop goes on with the particle lost.
+"""
+
+import functools
+from collections import namedtuple
+
+import numba
+import numpy as np
+
+from .collisions import impulse
+
+_jit = functools.partial(numba.njit, cache=True, error_model="numpy")
+_impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
+DONE, EVENT, OVERFLOW = 0, 1, 2
+ALL = np.arange(9)  # the 3 × 3 cells around a cell, in the order of neighbours()
+NEW = np.array([[0, 3, 6], [2, 5, 8], [0, 1, 2], [6, 7, 8]])  # entered by a move -x, +x, -y, +y
+TALLY = ("collisions_gg", "collisions_tg", "collisions_tt", "crossings", "stale", "overflow",
+         "stalls")  # fmt: skip
+
+# one replica's arrays (views of the batch) and its constants
+Replica = namedtuple(
+    "Replica",
+    "slots members used cell slot image count ev_time ev_kind ev_partner ev_count block_min "
+    "block_arg tree_t tree_b col_time col_partner col_count tally scalars",  # virial, clock
+)
+Geometry = namedtuple("Geometry", "N G L a nbr contact alphas deltas mass_ratio")
+
+
+@_jit(inline="always")
+def _image(d, L):
+    """Nearest image of a separation |d| ≤ L: d − L·rint(d/L)."""
+    return d - L if d > 0.5 * L else (d + L if d < -0.5 * L else d)
+
+
+@_jit(inline="always")
+def _wall(q, v, a):
+    """Time to reach a wall of a cell of side ``a`` from ``q`` ∈ [0, a] at speed ``v``."""
+    return max((a - q) / v if v > 0 else (-q / v if v < 0 else np.inf), 0.0)
+
+
+@_jit
+def _predict(s, g, k, t, cells):
+    """The earliest event of particle ``k`` from time ``t`` (:func:`jaxgran.md._predict`): its
+    earliest collision with the particles of the neighbour cells ``cells`` (indices into the
+    3 × 3 block) — all 9, or after a crossing the 3 new ones, against the earliest collision
+    found before (a partner whose motion has changed since then has predicted again itself) —
+    or the crossing of a wall of its cell."""
+    C, slots = s.members.shape[1], s.slots
+    c, sk = s.cell[k], min(s.slot[k], C - 1)
+    vxk, vyk = slots[c, sk, 2], slots[c, sk, 3]
+    xk = slots[c, sk, 0] + vxk * (t - slots[c, sk, 4])
+    yk = slots[c, sk, 1] + vyk * (t - slots[c, sk, 4])
+    if cells.shape[0] == 9:
+        s.col_time[k], s.col_partner[k] = np.inf, -1
+    tk = 1 if k >= g.N else 0
+    sig0, sig1 = g.contact[tk], g.contact[tk + 1]
+    for q in cells:
+        nc = g.nbr[c, q]
+        for m in range(s.used[nc]):
+            j = s.members[nc, m]
+            if j < 0 or j == k:
+                continue
+            tr = t - slots[nc, m, 4]
+            dx = _image(slots[nc, m, 0] + slots[nc, m, 2] * tr - xk, g.L)
+            dy = _image(slots[nc, m, 1] + slots[nc, m, 3] * tr - yk, g.L)
+            ux, uy = slots[nc, m, 2] - vxk, slots[nc, m, 3] - vyk
+            du = dx * ux + dy * uy
+            sig = sig1 if j >= g.N else sig0
+            c2 = dx * dx + dy * dy - sig * sig
+            disc = du * du - (ux * ux + uy * uy) * c2
+            if du < 0 and disc > 0:
+                t_hit = t + max(c2 / (-du + np.sqrt(disc)), 0.0)
+                if t_hit < s.col_time[k]:
+                    s.col_time[k], s.col_partner[k], s.col_count[k] = t_hit, j, s.count[j]
+    kind, t_min = 0, s.col_time[k]
+    wx = t + _wall(xk - (c % g.G) * g.a, vxk, g.a)
+    wy = t + _wall(yk - (c // g.G) * g.a, vyk, g.a)
+    if wx < t_min:
+        kind, t_min = 1, wx
+    if wy < t_min:
+        kind, t_min = 2, wy
+    s.ev_time[k], s.ev_kind[k] = t_min, kind
+    s.ev_partner[k] = s.col_partner[k] if kind == 0 else -1
+    s.ev_count[k] = s.col_count[k]
+
+
+@_jit
+def _climb(s, k):
+    """Refresh the tournament tree above particle ``k``: each node holds the earliest event of
+    its leaves, a tie going to the left (the first minimum, as :func:`jaxgran.md._event`'s
+    argmin over blocks then within the block)."""
+    node = s.tree_t.shape[0] // 2 + k
+    s.tree_t[node], s.tree_b[node] = s.ev_time[k], k
+    while node > 1:
+        node //= 2
+        left = 2 * node + (s.tree_t[2 * node + 1] < s.tree_t[2 * node])
+        s.tree_t[node], s.tree_b[node] = s.tree_t[left], s.tree_b[left]
+
+
+@_jit
+def _blocks(s):
+    """The block minima of the state (first minimum of each block)."""
+    B = s.ev_time.shape[0] // s.block_min.shape[0]
+    for b in range(s.block_min.shape[0]):
+        arg = b * B
+        for q in range(b * B + 1, (b + 1) * B):
+            if s.ev_time[q] < s.ev_time[arg]:
+                arg = q
+        s.block_min[b], s.block_arg[b] = s.ev_time[arg], arg
+
+
+@_jit
+def _collide(s, g, i, j, t):
+    """Pair i–j at contact at time t: Eqs. (1.1)–(1.2), (2.2.1bis)–(2.2.2bis)."""
+    C, slots, L = s.members.shape[1], s.slots, g.L
+    ci, si = s.cell[i], min(s.slot[i], C - 1)
+    cj, sj = s.cell[j], min(s.slot[j], C - 1)
+    vxi, vyi, ti = slots[ci, si, 2], slots[ci, si, 3], slots[ci, si, 4]
+    vxj, vyj, tj = slots[cj, sj, 2], slots[cj, sj, 3], slots[cj, sj, 4]
+    xi, yi = slots[ci, si, 0] + vxi * (t - ti), slots[ci, si, 1] + vyi * (t - ti)
+    xj, yj = slots[cj, sj, 0] + vxj * (t - tj), slots[cj, sj, 1] + vyj * (t - tj)
+    dx, dy = _image(xj - xi, L), _image(yj - yi, L)
+    norm = np.sqrt(dx * dx + dy * dy)
+    norm = 1.0 if norm == 0 else norm
+    sx, sy = dx / norm, dy / norm
+    kind = (i >= g.N) + (j >= g.N)
+    mi = g.mass_ratio if i >= g.N else 1.0
+    mj = g.mass_ratio if j >= g.N else 1.0
+    M, M0 = mj / (mi + mj), mi / (mi + mj)
+    jn = _impulse(sx * (vxi - vxj) + sy * (vyi - vyj), g.alphas[kind], g.deltas[kind])
+    wxi, wyi = vxi - M * jn * sx, vyi - M * jn * sy
+    s.scalars[0] += mi * (dx * (vxi - wxi) + dy * (vyi - wyi))  # virial r_ij·Δp_i
+    slots[ci, si, 0], slots[ci, si, 1], slots[ci, si, 4] = xi, yi, max(t, ti)
+    slots[ci, si, 2], slots[ci, si, 3] = wxi, wyi
+    slots[cj, sj, 0], slots[cj, sj, 1], slots[cj, sj, 4] = xj, yj, max(t, tj)
+    slots[cj, sj, 2], slots[cj, sj, 3] = vxj + M0 * jn * sx, vyj + M0 * jn * sy
+    s.count[i] += 1
+    s.count[j] += 1
+    s.tally[kind] += 1
+
+
+@_jit
+def _cross(s, g, i, axis, t):
+    """Particle ``i`` crosses a wall of its cell (``axis`` 0: x, 1: y) at time t, wrapping
+    around the box. Returns the move (±1), or 0 if the new cell is full."""
+    C, slots, G = s.members.shape[1], s.slots, g.G
+    ci, si = s.cell[i], min(s.slot[i], C - 1)
+    vxi, vyi, ti = slots[ci, si, 2], slots[ci, si, 3], slots[ci, si, 4]
+    xi, yi = slots[ci, si, 0] + vxi * (t - ti), slots[ci, si, 1] + vyi * (t - ti)
+    cx, cy = ci % G, ci // G
+    move = 1 if (vxi if axis == 0 else vyi) > 0 else -1
+    raw = (cx if axis == 0 else cy) + move
+    wrap = (raw >= G) - (raw < 0)
+    new = raw - G * wrap
+    cn = new + G * cy if axis == 0 else cx + G * new
+    free = 0
+    while free < C - 1 and s.members[cn, free] >= 0:
+        free += 1
+    if s.members[cn, free] >= 0:
+        return 0
+    wall = (new + (move < 0)) * g.a
+    slots[cn, free, 0] = wall if axis == 0 else xi
+    slots[cn, free, 1] = wall if axis == 1 else yi
+    slots[cn, free, 2], slots[cn, free, 3], slots[cn, free, 4] = vxi, vyi, max(t, ti)
+    s.members[ci, si] = -1
+    while s.used[ci] and s.members[ci, s.used[ci] - 1] < 0:
+        s.used[ci] -= 1
+    s.members[cn, free] = i
+    s.used[cn] = max(s.used[cn], free + 1)
+    s.cell[i], s.slot[i] = cn, free
+    s.image[i, axis] += wrap
+    s.tally[3] += 1
+    return move
+
+
+@_jit
+def _event(s, g, t_stop):
+    """:func:`jaxgran.md._event`: process the earliest event if it comes before ``t_stop``."""
+    t, i = s.tree_t[1], s.tree_b[1]
+    if not t < t_stop:
+        return DONE
+    s.scalars[1] = t  # clock
+    if s.ev_kind[i] != 0:
+        axis = s.ev_kind[i] - 1
+        move = _cross(s, g, i, axis, t)
+        if move == 0:
+            return OVERFLOW
+        _predict(s, g, i, t, NEW[2 * axis + (move > 0)])
+        _climb(s, i)
+        return EVENT
+    j = max(s.ev_partner[i], 0)
+    if s.count[j] == s.ev_count[i]:
+        _collide(s, g, i, j, t)
+        _predict(s, g, j, t, ALL)
+        _climb(s, j)
+    else:
+        s.tally[4] += 1  # stale: the partner collided since the prediction
+    _predict(s, g, i, t, ALL)
+    _climb(s, i)
+    return EVENT
+
+
+@_jit
+def _record(s, g, t, rt, means):
+    """The tracers' unwrapped positions and ⟨v²⟩ (gas), ⟨v⁴⟩ (gas), ⟨v²⟩ (tracers) at time t."""
+    C, N, N0, slots = s.members.shape[1], g.N, rt.shape[0], s.slots
+    s2g = s4g = s2t = 0.0
+    for p in range(N + N0):
+        c, sp = s.cell[p], min(s.slot[p], C - 1)
+        v2 = slots[c, sp, 2] ** 2 + slots[c, sp, 3] ** 2
+        if p < N:
+            s2g += v2
+            s4g += v2 * v2
+            continue
+        s2t += v2
+        for d in range(2):
+            r = slots[c, sp, d] + slots[c, sp, 2 + d] * (t - slots[c, sp, 4])
+            rt[p - N, d] = r + g.L * s.image[p, d]
+    means[0], means[1], means[2] = s2g / N, s4g / N, s2t / N0
+
+
+@_jit
+def _sync(s, t):
+    """:func:`jaxgran.md._sync`: every slot moved to time t, t the new zero of the clocks."""
+    slots = s.slots
+    for c in range(slots.shape[0]):
+        for m in range(slots.shape[1]):
+            for d in range(2):
+                slots[c, m, d] = slots[c, m, d] + slots[c, m, 2 + d] * (t - slots[c, m, 4])
+            slots[c, m, 4] = 0.0
+    s.ev_time[:] -= t
+    s.block_min[:] -= t
+    s.scalars[1] -= t
+
+
+@_jit
+def _replica(s, g, dt_sample, max_events, rt, means):
+    """Every sampling interval of one replica; ``tally`` also counts overflows and stalls."""
+    for c in range(s.members.shape[0]):  # the slots of each cell up to its last member
+        for m in range(s.members.shape[1]):
+            if s.members[c, m] >= 0:
+                s.used[c] = m + 1
+    t0 = s.scalars[1]  # now: the last event, or the last synchronisation
+    for k in range(s.cell.shape[0]):
+        t0 = max(t0, s.slots[s.cell[k], min(s.slot[k], s.members.shape[1] - 1), 4])
+    for k in range(s.cell.shape[0]):  # every prediction afresh (earliest collisions not kept)
+        _predict(s, g, k, t0, ALL)
+    s.tree_t[:] = np.inf
+    for k in range(s.ev_time.shape[0]):
+        _climb(s, k)
+    for k in range(rt.shape[0]):
+        t_stop = (k + 1) * dt_sample
+        for _ in range(max_events):
+            status = DONE if s.tally[5] else _event(s, g, t_stop)
+            if status == DONE:
+                break
+            s.tally[5] += status == OVERFLOW
+        if s.tree_t[1] < t_stop and not s.tally[5]:
+            s.tally[6] += 1  # stall: max_events reached
+        _record(s, g, t_stop, rt[k], means[k])
+    _blocks(s)
+    _sync(s, rt.shape[0] * dt_sample)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, dt_sample, max_events,
+              rt, means):  # fmt: skip
+    """:func:`_replica` for each replica of the batch ``a`` (a :class:`Replica` of arrays with a
+    leading replica axis), in parallel threads."""
+    for r in numba.prange(a.slots.shape[0]):
+        s = Replica(a.slots[r], a.members[r], a.used[r], a.cell[r], a.slot[r], a.image[r],
+                    a.count[r], a.ev_time[r], a.ev_kind[r], a.ev_partner[r], a.ev_count[r],
+                    a.block_min[r], a.block_arg[r], a.tree_t[r], a.tree_b[r], a.col_time[r],
+                    a.col_partner[r], a.col_count[r], a.tally[r], a.scalars[r])  # fmt: skip
+        g = Geometry(N, G, box[r], cell[r], nbr, contact[r], alphas[r], deltas[r], mass_ratio[r])
+        _replica(s, g, dt_sample[r], max_events, rt[r], means[r])
+
+
+def neighbours(G):
+    """(G², 9) the 3 × 3 cells around each cell of a periodic G × G grid, in the order of
+    :func:`jaxgran.md._predict`."""
+    c = np.arange(G * G)
+    dx, dy = np.tile([-1, 0, 1], 3), np.repeat([-1, 0, 1], 3)
+    return ((c[:, None] % G + dx) % G + G * ((c[:, None] // G + dy) % G)).astype(np.int64)
+
+
+def advance(s, config, n_samples):
+    """Run ``n_samples`` sampling intervals of the flat batch of states ``s`` (NumPy arrays with
+    one leading replica axis), updating its particle arrays in place and synchronising their
+    clocks. Returns the new counters (a dict of State fields) and the records: rt
+    (R, n_samples, N0, 2), means (R, n_samples, 3)."""
+    R, m, dtype, P = s.clock.shape[0], s.model, s.slots.dtype, s.cell.shape[1]
+    tree = 2 ** int(np.ceil(np.log2(s.ev_time.shape[1])))
+    tally = np.stack([getattr(s, f) for f in TALLY], axis=-1).astype(np.int64)
+    scalars = np.stack([s.virial, s.clock], axis=-1)
+    work = Replica(
+        **{f: getattr(s, f) for f in Replica._fields if hasattr(s, f)},
+        used=np.zeros(s.members.shape[:2], np.int64),
+        tree_t=np.empty((R, 2 * tree), dtype),
+        tree_b=np.zeros((R, 2 * tree), np.int64),
+        col_time=np.empty((R, P), dtype),
+        col_partner=np.empty((R, P), np.int64),
+        col_count=np.zeros((R, P), s.count.dtype),
+        tally=tally,
+        scalars=scalars,
+    )
+    rt = np.zeros((R, n_samples, config.tracers, 2), dtype)
+    means = np.zeros((R, n_samples, 3), dtype)
+    _replicas(work, config.particles, config.grid, m.box, m.cell, neighbours(config.grid),
+              m.contact, m.alpha_pair, m.delta_pair, m.mass_ratio, m.dt_sample,
+              config.max_events, rt, means)  # fmt: skip
+    out = {f: tally[:, i].astype(np.int32) for i, f in enumerate(TALLY)}
+    return dict(out, virial=scalars[:, 0], clock=scalars[:, 1]), rt, means
