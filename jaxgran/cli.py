@@ -236,7 +236,7 @@ def build_parser():
         help=f"only these labels ({', '.join(labels)})",
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
-    figs.add_argument("--md", action="store_true", help="also the MD figures (~40 minutes)")
+    figs.add_argument("--md", action="store_true", help="also the MD figures (~8 minutes)")
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)
 

@@ -271,8 +271,9 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False
 # ------------------------------------------------------------------ simulation figures (Sec. 6)
 DSMC_RUN = dict(particles=4000, tracers=400, replicas=4, collision_times=200.0, equilibration=20.0)
 # MD: few tracers (they kick the gas, and at λ = 4 each of their collisions injects ~λ² times
-# the energy of a gas one), N = 2000 to fit the figures in ~40 minutes of this CPU.
-MD_RUN = dict(particles=2000, tracers=4, replicas=4, collision_times=150.0, equilibration=20.0)
+# the energy of a gas one), N = 2000: the figures take ~13 minutes of this 2-core CPU with the
+# numba engine.
+MD_RUN = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equilibration=20.0)
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 MD_DENSITIES_I = (0.05, 0.1, 0.2, 0.4)
@@ -564,7 +565,7 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
 def fig_msd(out="figures", **run_kw):
     """Fig. MSD (MD): ballistic, then at high density and low α a transient diffusive regime,
     then the final one."""
-    kw = {"collision_times": 300.0, "replicas": 16, **run_kw}
+    kw = {"collision_times": 300.0, "replicas": 64, **run_kw}
     title = r"MD, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
     return _msd_figure(out, "fig.MSD", "MD", title, True, **kw)
 

@@ -20,9 +20,12 @@ only them. An approaching pair found overlapping by round-off collides at once, 
 overlap can grow; a cell can overflow only beyond ``capacity`` (counted in ``overflow``,
 then ``run`` raises).
 
-Replicas (and parameter points) run in lockstep: one ``vmap``-ped event per replica per
-iteration of a ``lax.while_loop`` whose condition is unbatched (replicas already past the
-sampling time do a no-op event), so the loop never copies whole states. Every
+Two engines process the same events on the same :class:`State` (:func:`advance`). The JAX
+engine (traceable) runs replicas (and parameter points) in lockstep: one ``vmap``-ped event
+per replica per iteration of a ``lax.while_loop`` whose condition is unbatched (replicas
+already past the sampling time do a no-op event), so the loop never copies whole states. The
+numba engine (:mod:`jaxgran._md_numba`, the default of :func:`run`) runs each replica's events
+one after the other and the replicas in parallel threads, 12–16× faster on a CPU. Every
 1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
 (the same lag grid and time origins as the DSMC), with the gas and tracer temperatures, the
 kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure.
