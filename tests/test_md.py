@@ -1,6 +1,7 @@
 """Event-driven MD (jaxgran.md): collision rules, safe dynamics, measured equilibrium and HSS
 properties against the theory, determinism, vmap, checkpoint/resume, bad input."""
 
+import dataclasses
 import json
 
 import jax
@@ -137,29 +138,36 @@ def test_low_density_delta_star_is_eq_1_17():
     assert r["theory_delta_star"] == float(jg.delta_star(0.8))
 
 
-def test_same_seed_same_trajectory_and_vmap_equals_separate_runs():
-    p = at(0.2, mass_ratio=2.0, lam=2.0)
-    config = md.make_config(p, particles=120, tracers=2, max_lag=20)
+@pytest.fixture(scope="module")
+def mixture_batch():
+    """3 replicas of 200 gas disks and 20 tracers of another size, mass, α0 and λ (enough to
+    collide among themselves), and the JAX loop's 30 samples of them."""
+    p = at(0.2, alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
+    config = md.make_config(p, particles=200, tracers=20, max_lag=20)
     keys = jax.random.split(jax.random.PRNGKey(4), 3)
-    batch = jax.vmap(lambda k: md.init(p, config, k))(keys)
-    batch = md._advance_jit(batch, config, 30)
+    s0 = jax.vmap(lambda k: md.init(p, config, k))(keys)
+    return p, config, keys, s0, md._advance_jit(s0, config, 30)
+
+
+def test_same_seed_same_trajectory_and_vmap_equals_separate_runs(mixture_batch):
+    p, config, keys, _, batch = mixture_batch
+    # block_arg: which particle heads a block when two of its predictions tie to the last bit
+    # can flip with XLA's reordering under vmap; every other field agrees
+    leaves = lambda x: jax.tree_util.tree_leaves(dataclasses.replace(x, block_arg=None))  # noqa: E731
     for k in range(3):
         alone = md._advance_jit(md.init(p, config, keys[k]), config, 30)
         again = md._advance_jit(md.init(p, config, keys[k]), config, 30)
-        for a, b, c in zip(*(jax.tree_util.tree_leaves(x) for x in (alone, again, batch))):
+        np.testing.assert_array_equal(alone.block_arg, again.block_arg)
+        for a, b, c in zip(*(leaves(x) for x in (alone, again, batch))):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # same seed
             np.testing.assert_allclose(np.asarray(c)[k], np.asarray(a), rtol=1e-9, atol=1e-9)
         assert int(alone.collisions_gg) == int(batch.collisions_gg[k]) > 100
 
 
-def test_numba_engine_processes_the_same_events_as_the_jax_loop():
-    # tracers of another size, mass, α0 and λ, enough of them to collide among themselves
-    p = at(0.2, alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
-    config = md.make_config(p, particles=200, tracers=20, max_lag=20)
-    s0 = jax.vmap(lambda k: md.init(p, config, k))(jax.random.split(jax.random.PRNGKey(0), 3))
+def test_numba_engine_processes_the_same_events_as_the_jax_loop(mixture_batch):
+    _, config, _, s0, a = mixture_batch
     copy = jax.tree_util.tree_map(np.array, s0)
-    a = md._advance_jit(s0, config, 25)
-    b = md.advance(s0, config, 25, engine="numba")
+    b = md.advance(s0, config, 30, engine="numba")
     # the stored predictions may differ (see jaxgran._md_numba), not the events processed
     predictions = {"ev_time", "ev_kind", "ev_partner", "ev_count", "block_min", "block_arg",
                    "stale", "clock"}  # fmt: skip
@@ -174,10 +182,10 @@ def test_numba_engine_processes_the_same_events_as_the_jax_loop():
         np.testing.assert_array_equal(np.asarray(x), y)  # the input is left as it was
     assert min(int(np.sum(getattr(b, f))) for f in ("collisions_gg", "collisions_tg",
                "collisions_tt", "crossings", "stale")) > 0  # fmt: skip
-    b2 = md.advance(b, config, 5, engine="numba")  # its own stored events are valid ones
-    a2 = md._advance_jit(b, config, 5)
-    assert np.array_equal(a2.collisions_gg, b2.collisions_gg) and np.array_equal(a2.count, b2.count)
     assert float(md.min_gap(jax.tree_util.tree_map(lambda x: x[0], b), config)) > -1e-9
+    b2 = md.advance(b, config, 30, engine="numba")  # its own stored events are valid ones
+    a2 = md._advance_jit(b, config, 30)
+    assert np.array_equal(a2.collisions_gg, b2.collisions_gg) and np.array_equal(a2.count, b2.count)
 
 
 def test_numba_engine_stops_a_replica_whose_cell_overflows():
@@ -187,7 +195,7 @@ def test_numba_engine_stops_a_replica_whose_cell_overflows():
     assert int(s0.overflow) == 0
     s = md.advance(s0, config, 100, engine="numba")
     assert int(s.overflow) == 1 and int(s.stalls) == 0  # counted once, then no more events
-    s2 = md.advance(s, config, 10, engine="numba")
+    s2 = md.advance(s, config, 100, engine="numba")
     assert int(s2.collisions_gg) == int(s.collisions_gg) and int(s2.overflow) == 1
 
 
@@ -264,8 +272,21 @@ def test_md_cli_json_and_seed():
             "collisions_per_s", "p_star", "collision_frequency", "theory_D0"}  # fmt: skip
     assert keys <= set(r) and r["collisions"] > 300
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
-    jax_engine = json.loads(run_cli(*args, "--engine", "jax").stdout)  # the same events
-    assert jax_engine["collisions"] == r["collisions"] and jax_engine["crossings"] > 0
+
+
+@pytest.mark.parametrize("flag,engine", [([], "numba"), (["--engine", "jax"], "jax")])
+def test_md_cli_engine_option(monkeypatch, capsys, flag, engine):
+    from jaxgran import cli
+
+    seen = {}
+
+    def run(p, **kw):  # stands in for md.run: records what the CLI passes
+        seen.update(kw)
+        raise ValueError("recorded")
+
+    monkeypatch.setattr(md, "run", run)
+    assert cli.main(["md", "--alpha", "0.8", "--density", "0.1", *flag]) == 2
+    assert seen["engine"] == engine and "recorded" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
