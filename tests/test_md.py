@@ -180,6 +180,9 @@ def test_numba_engine_processes_the_same_events_as_the_jax_loop(mixture_batch):
                 np.testing.assert_array_equal(y, x, err_msg=f)
     for x, y in zip(*(jax.tree_util.tree_leaves(s) for s in (s0, copy))):
         np.testing.assert_array_equal(np.asarray(x), y)  # the input is left as it was
+    alone = md.advance(jax.tree_util.tree_map(lambda x: x[1], s0), config, 30, engine="numba")
+    for x, y in zip(*(jax.tree_util.tree_leaves(s) for s in (alone, b))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y)[1])  # a replica runs alone
     assert min(int(np.sum(getattr(b, f))) for f in ("collisions_gg", "collisions_tg",
                "collisions_tt", "crossings", "stale")) > 0  # fmt: skip
     assert float(md.min_gap(jax.tree_util.tree_map(lambda x: x[0], b), config)) > -1e-9
