@@ -9,7 +9,6 @@ rates (warm-up chunks run first). The largest ensemble also runs sharded over on
 device per core (as the CLI does).
 
 Usage: python benchmarks/bench_dsmc.py [--steps 500] [--replicas 1 8 64]
-Needs numba (benchmark-only): pip install numba
 """
 
 import argparse

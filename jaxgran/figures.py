@@ -271,7 +271,7 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False
 # ------------------------------------------------------------------ simulation figures (Sec. 6)
 DSMC_RUN = dict(particles=4000, tracers=400, replicas=4, collision_times=200.0, equilibration=20.0)
 # MD: few tracers (they kick the gas, and at λ = 4 each of their collisions injects ~λ² times
-# the energy of a gas one), N = 2000: the figures take ~13 minutes of this 2-core CPU with the
+# the energy of a gas one), N = 2000: the figures take ~8 minutes of this 2-core CPU with the
 # numba engine.
 MD_RUN = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equilibration=20.0)
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)

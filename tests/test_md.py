@@ -1,7 +1,6 @@
 """Event-driven MD (jaxgran.md): collision rules, safe dynamics, measured equilibrium and HSS
 properties against the theory, determinism, vmap, checkpoint/resume, bad input."""
 
-import dataclasses
 import json
 
 import jax
@@ -138,34 +137,28 @@ def test_low_density_delta_star_is_eq_1_17():
     assert r["theory_delta_star"] == float(jg.delta_star(0.8))
 
 
-@pytest.fixture(scope="module")
-def mixture_batch():
-    """3 replicas of 200 gas disks and 20 tracers of another size, mass, α0 and λ (enough to
-    collide among themselves), and the JAX loop's 30 samples of them."""
-    p = at(0.2, alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
-    config = md.make_config(p, particles=200, tracers=20, max_lag=20)
+def test_same_seed_same_trajectory_and_vmap_equals_separate_runs():
+    p = at(0.2, mass_ratio=2.0, lam=2.0)
+    config = md.make_config(p, particles=120, tracers=2, max_lag=20)
     keys = jax.random.split(jax.random.PRNGKey(4), 3)
-    s0 = jax.vmap(lambda k: md.init(p, config, k))(keys)
-    return p, config, keys, s0, md._advance_jit(s0, config, 30)
-
-
-def test_same_seed_same_trajectory_and_vmap_equals_separate_runs(mixture_batch):
-    p, config, keys, _, batch = mixture_batch
-    # block_arg: which particle heads a block when two of its predictions tie to the last bit
-    # can flip with XLA's reordering under vmap; every other field agrees
-    leaves = lambda x: jax.tree_util.tree_leaves(dataclasses.replace(x, block_arg=None))  # noqa: E731
+    batch = jax.vmap(lambda k: md.init(p, config, k))(keys)
+    batch = md._advance_jit(batch, config, 30)
     for k in range(3):
         alone = md._advance_jit(md.init(p, config, keys[k]), config, 30)
         again = md._advance_jit(md.init(p, config, keys[k]), config, 30)
-        np.testing.assert_array_equal(alone.block_arg, again.block_arg)
-        for a, b, c in zip(*(leaves(x) for x in (alone, again, batch))):
+        for a, b, c in zip(*(jax.tree_util.tree_leaves(x) for x in (alone, again, batch))):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # same seed
             np.testing.assert_allclose(np.asarray(c)[k], np.asarray(a), rtol=1e-9, atol=1e-9)
         assert int(alone.collisions_gg) == int(batch.collisions_gg[k]) > 100
 
 
-def test_numba_engine_processes_the_same_events_as_the_jax_loop(mixture_batch):
-    _, config, _, s0, a = mixture_batch
+def test_numba_engine_processes_the_same_events_as_the_jax_loop():
+    # 3 replicas of 200 gas disks and 20 tracers of another size, mass, α0 and λ (enough to
+    # collide among themselves)
+    p = at(0.2, alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
+    config = md.make_config(p, particles=200, tracers=20, max_lag=20)
+    s0 = jax.vmap(lambda k: md.init(p, config, k))(jax.random.split(jax.random.PRNGKey(4), 3))
+    a = md._advance_jit(s0, config, 30)
     copy = jax.tree_util.tree_map(np.array, s0)
     b = md.advance(s0, config, 30, engine="numba")
     # the stored predictions may differ (see jaxgran._md_numba), not the events processed
