@@ -5,13 +5,24 @@ reference of the same algorithm (no-time-counter candidate counts at the majoran
 bounds tracked and recomputed once per mean free time, exact σ̂ sampling, collisions applied
 one by one) compiled with numba, in the same run. Each configuration runs in its own
 subprocess so that its peak memory (max RSS) is its own. Compilation is excluded from the
-rates (warm-up chunks run first). The largest ensemble also runs sharded over one XLA host
-device per core (as the CLI does).
+rates (warm-up chunks run first); each rate is the median of ``--repeats`` timed calls. The
+largest ensemble also runs sharded over one XLA host device per core (as the CLI does).
 
-Usage: python benchmarks/bench_dsmc.py [--steps 500] [--replicas 1 8 64]
+Two bounds, timed the same way for the largest ensemble on all cores, measure what the
+per-step work of this algorithm costs when written with XLA's vectorized gathers and scatters
+on the CPU. Both do strictly less than a step must (they are not correct DSMCs): every step
+draws the full candidate widths (a few more candidates than a step's floor(E)) with
+``dsmc._draw``, gathers the velocity rows, accepts and collides as ``dsmc._round`` does
+(``dsmc._unit_vector``, ``collide_tracer``) and scatters the new velocities back, in one
+vectorized pass; no tally, speed bounds or observables. "floor" does not order candidates that
+share a particle (their changes are summed); "floor + ordering" adds the conflict table of
+``dsmc._round`` and drops the candidates it finds not ready instead of running more rounds.
+
+Usage: python benchmarks/bench_dsmc.py [--steps 500] [--replicas 1 8 64] [--repeats 3]
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -25,7 +36,8 @@ import numpy as np
 N, N0, ALPHA, LAM, N_SIGMA2, SPC = 4000, 400, 0.8, 1.0, 0.1, 50
 
 
-def jax_worker(replicas, steps):
+def _states(replicas):
+    """The benchmark's initial states (1 point x ``replicas``) and config."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -39,21 +51,108 @@ def jax_worker(replicas, steps):
     cfg = dsmc.make_config(pts, particles=N, tracers=N0, max_lag=5000)
     keys = jax.random.split(jax.random.PRNGKey(0), replicas).reshape(1, replicas, -1)
     state = jax.jit(jax.vmap(jax.vmap(lambda q, k: dsmc.init(q, cfg, k), (None, 0))))(pts, keys)
-    for _ in range(2):  # compile + warm up (the second call sees the sharded output)
-        state = dsmc._advance_jit(state, cfg, steps)
-    jax.block_until_ready(state.vel)
-    c0 = int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
-    t0 = time.perf_counter()
-    state = dsmc._advance_jit(state, cfg, steps)
-    jax.block_until_ready(state.vel)
-    wall = time.perf_counter() - t0
-    c1 = int(np.sum(state.collisions_gg) + np.sum(state.collisions_tg))
-    return dict(
-        collisions=c1 - c0, wall_s=wall, steps=steps, violations=int(np.sum(state.violations))
+    return state, cfg
+
+
+def _timed(advance, state, collisions, repeats):
+    """Median wall time of ``repeats`` calls of ``advance`` after two warm-up calls (compile,
+    and a call that sees the sharded output), with the collisions of the median call."""
+    import jax
+
+    for _ in range(2):
+        state = advance(state)
+    jax.block_until_ready(state)
+    runs = []
+    for _ in range(repeats):
+        c0 = collisions(state)
+        t0 = time.perf_counter()
+        state = jax.block_until_ready(advance(state))
+        runs.append((time.perf_counter() - t0, collisions(state) - c0))
+    return state, _median(runs)
+
+
+def _median(runs):
+    """The run of median wall time among ``runs`` of (wall, collisions), with every rate."""
+    wall, n = sorted(runs)[len(runs) // 2]
+    return dict(collisions=n, wall_s=wall, rates=[c / w for w, c in runs])
+
+
+def jax_worker(replicas, steps, repeats):
+    from jaxgran import dsmc
+
+    state, cfg = _states(replicas)
+    state, out = _timed(
+        lambda s: dsmc._advance_jit(s, cfg, steps),
+        state,
+        lambda s: int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
+        repeats,
     )
+    return dict(out, steps=steps, violations=int(np.sum(state.violations)))
 
 
-def numba_worker(steps):
+def bound_worker(kind, replicas, steps, repeats):
+    """The "floor" and "floor + ordering" bounds of the module docstring."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxgran import dsmc
+    from jaxgran._simulation import COMPILER_OPTIONS, lockstep
+    from jaxgran.collisions import collide_tracer
+
+    state, cfg = _states(replicas)
+    Kg, Kt = cfg.width_gg, cfg.width_tg
+    tracer = jnp.arange(Kg + Kt) >= Kg
+
+    def one(V, key, m, majorant):
+        a, b, u = dsmc._draw(key, cfg)
+        r = u * majorant
+        ab = jnp.concatenate([a, b])
+        vab = V[ab]
+        va, vb = vab[: Kg + Kt], vab[Kg + Kt :]
+        g = va - vb
+        speed = jnp.sqrt(g[:, 0] ** 2 + g[:, 1] ** 2)
+        hit = r < speed
+        if kind == "ordered":  # dsmc._round's table, every slot pending; not ready: dropped
+            slot = jnp.arange(Kg + Kt, dtype=jnp.int32)
+            ids = cfg.particles + cfg.tracers
+            first = jnp.full(ids, Kg + Kt, jnp.int32).at[a].min(slot)
+            first = first.at[b].min(jnp.where(tracer, Kg + Kt, slot))
+            hit = hit & (first[a] >= slot) & (first[b] >= slot)
+        sigma = dsmc._unit_vector(g, speed, 2.0 * r / jnp.where(hit, speed, 1.0) - 1.0)
+        new_a, new_b = collide_tracer(
+            va,
+            vb,
+            sigma,
+            jnp.where(tracer, m.alpha0, m.alpha)[:, None],
+            jnp.where(tracer, m.delta0, m.delta)[:, None],
+            jnp.where(tracer, m.M, 0.5)[:, None],
+            jnp.where(tracer, 0.0, 0.5)[:, None],
+        )
+        hit2 = jnp.concatenate([hit, hit])[:, None]
+        V = V.at[ab].add(jnp.where(hit2, jnp.concatenate([new_a, new_b]) - vab, 0.0))
+        return V, jnp.sum(hit, dtype=jnp.int32)
+
+    def replica(s):
+        m = s.model
+        vmax, vtmax = jnp.sqrt(s.speed2_bound[0]), jnp.sqrt(s.speed2_bound[1])
+        majorant = jnp.where(tracer, vtmax + vmax + 2.0 * m.delta0, 2.0 * vmax + 2.0 * m.delta)
+
+        def body(c, key):
+            V, n = one(c[0], key, m, majorant)
+            return (V, c[1] + n), None
+
+        key, sub = jax.random.split(s.key)
+        (V, n), _ = jax.lax.scan(body, (s.vel, s.collisions_gg), jax.random.split(sub, steps))
+        return dataclasses.replace(s, vel=V, key=key, collisions_gg=n)
+
+    advance = jax.jit(
+        lambda s: lockstep(jax.vmap(replica), s, s.step.shape), compiler_options=COMPILER_OPTIONS
+    )
+    _, out = _timed(advance, state, lambda s: int(np.sum(s.collisions_gg)), repeats)
+    return dict(out, steps=steps, violations=0)
+
+
+def numba_worker(steps, repeats):
     import numba
 
     import jaxgran as jg
@@ -128,15 +227,23 @@ def numba_worker(steps):
     vt = rng.normal(size=(N0, 2)) * math.sqrt(0.5 * gamma0 / mu)
     rt = np.zeros((N0, 2))
     run(v, vt, rt, 10, 1)  # compile
-    t0 = time.perf_counter()
-    n_gg, n_tg = run(v, vt, rt, steps, 2)
-    wall = time.perf_counter() - t0
-    return dict(collisions=int(n_gg + n_tg), wall_s=wall, steps=steps, violations=0)
+    runs = []
+    for seed in range(repeats):
+        t0 = time.perf_counter()
+        n_gg, n_tg = run(v, vt, rt, steps, 2 + seed)
+        runs.append((time.perf_counter() - t0, int(n_gg + n_tg)))
+    return dict(_median(runs), steps=steps, violations=0)
 
 
-def child(kind, replicas, steps):
-    # the sequential reference is fast: time 20x more steps so that its clock is not noise
-    out = jax_worker(replicas, steps) if kind == "jax" else numba_worker(20 * steps)
+def child(kind, replicas, steps, repeats):
+    if (
+        kind == "numba"
+    ):  # the sequential reference is fast: 20x more steps, so its clock is not noise
+        out = numba_worker(20 * steps, repeats)
+    elif kind == "jax":
+        out = jax_worker(replicas, steps, repeats)
+    else:
+        out = bound_worker(kind, replicas, steps, repeats)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(out))
 
@@ -145,42 +252,41 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--replicas", type=int, nargs="+", default=[1, 8, 64])
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        return child(args.child[0], int(args.child[1]), int(args.child[2]))
+        kind, replicas, steps = args.child
+        return child(kind, int(replicas), int(steps), args.repeats)
 
     def spawn(kind, replicas, devices=1):
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
-        out = subprocess.run(
-            [sys.executable, __file__, "--child", kind, str(replicas), str(args.steps)],
-            capture_output=True,
-            text=True,
-            check=True,
-            env=env,
-        )
-        return json.loads(out.stdout.strip().splitlines()[-1])
+        cmd = [sys.executable, __file__, "--child", kind, str(replicas), str(args.steps)]
+        cmd += ["--repeats", str(args.repeats)]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+        out = json.loads(out.stdout.strip().splitlines()[-1])
+        rate, lo, hi = out["collisions"] / out["wall_s"], min(out["rates"]), max(out["rates"])
+        n, wall = out["collisions"], out["wall_s"]
+        return out, rate, f"{rate:,.0f} collisions/s ({lo:,.0f}-{hi:,.0f}; {n} in {wall:.2f} s)"
 
     print(
         f"DSMC, N = {N}, N0 = {N0}, alpha = {ALPHA}, lambda = {LAM}, n sigma^2 = {N_SIGMA2}, "
-        f"dt = tau/{SPC}, {args.steps} timed steps (numba: {20 * args.steps}) after a warm-up"
+        f"dt = tau/{SPC}, {args.steps} timed steps (numba: {20 * args.steps}) after a warm-up, "
+        f"median of {args.repeats}"
     )
-    ref = spawn("numba", 1)
-    ref_rate = ref["collisions"] / ref["wall_s"]
-    print(
-        f"numba sequential reference: {ref_rate:,.0f} collisions/s "
-        f"({ref['collisions']} in {ref['wall_s']:.2f} s), peak RSS {ref['peak_rss_mb']:.0f} MB"
-    )
+    ref, ref_rate, text = spawn("numba", 1)
+    print(f"numba sequential reference: {text}, peak RSS {ref['peak_rss_mb']:.0f} MB")
     cores = os.cpu_count() or 1
-    runs = [(r, 1) for r in args.replicas] + ([(max(args.replicas), cores)] if cores > 1 else [])
-    for r, devices in runs:
-        out = spawn("jax", r, devices)
-        rate = out["collisions"] / out["wall_s"]
+    big = max(args.replicas)
+    runs = [("jax", r, 1) for r in args.replicas] + [("jax", big, cores)] * (cores > 1)
+    runs += [("floor", big, cores), ("ordered", big, cores)]
+    names = {"jax": "jaxgran", "floor": "bound: floor", "ordered": "bound: floor + ordering"}
+    for kind, r, devices in runs:
+        out, rate, text = spawn(kind, r, devices)
         on = f" on {devices} host devices" if devices > 1 else ""
         print(
-            f"jaxgran, {r:>3} replica(s){on}: {rate:,.0f} collisions/s ({out['collisions']} in "
-            f"{out['wall_s']:.2f} s), {rate / ref_rate:.2f}x numba, peak RSS "
-            f"{out['peak_rss_mb']:.0f} MB, majorant violations {out['violations']}"
+            f"{names[kind]}, {r:>3} replica(s){on}: {text}, {rate / ref_rate:.2f}x numba, "
+            f"peak RSS {out['peak_rss_mb']:.0f} MB, majorant violations {out['violations']}"
         )
     print("aim: >= 1e7 collisions/s for the ensemble on this CPU, and ahead of numba")
 
