@@ -12,11 +12,12 @@ Two bounds, timed the same way for the largest ensemble on all cores, measure wh
 per-step work of this algorithm costs when written with XLA's vectorized gathers and scatters
 on the CPU. Both do strictly less than a step must (they are not correct DSMCs): every step
 draws the full candidate widths (a few more candidates than a step's floor(E)) with
-``dsmc._draw``, gathers the velocity rows, accepts and collides as ``dsmc._round`` does
-(``dsmc._unit_vector``, ``collide_tracer``) and scatters the new velocities back, in one
-vectorized pass; no tally, speed bounds or observables. "floor" does not order candidates that
-share a particle (their changes are summed); "floor + ordering" adds the conflict table of
-``dsmc._round`` and drops the candidates it finds not ready instead of running more rounds.
+``dsmc._draw`` and runs the collision pass of a round, ``dsmc._collide_ready`` (gather the
+velocity rows, accept, collide, scatter the new velocities back), once; no chunk loop, tally
+reduction, speed bounds or observables. "floor" treats every candidate as ready, so candidates
+that share a particle act on the same old velocities (their changes are summed); "floor +
+ordering" adds the conflict table of a round, ``dsmc._ready``, and drops the candidates it
+finds not ready instead of running more rounds (one ``dsmc._round`` per step).
 
 Usage: python benchmarks/bench_dsmc.py [--steps 500] [--replicas 1 8 64] [--repeats 3]
 """
@@ -91,55 +92,30 @@ def jax_worker(replicas, steps, repeats):
 
 
 def bound_worker(kind, replicas, steps, repeats):
-    """The "floor" and "floor + ordering" bounds of the module docstring."""
+    """The "floor" and "floor + ordering" bounds of the module docstring: one
+    ``dsmc._collide_ready`` per step over the full widths, with every slot ready ("floor") or
+    only the slots ``dsmc._ready`` finds ready ("ordered")."""
     import jax
     import jax.numpy as jnp
 
     from jaxgran import dsmc
     from jaxgran._simulation import COMPILER_OPTIONS, lockstep
-    from jaxgran.collisions import collide_tracer
 
     state, cfg = _states(replicas)
     Kg, Kt = cfg.width_gg, cfg.width_tg
     tracer = jnp.arange(Kg + Kt) >= Kg
-
-    def one(V, key, m, majorant):
-        a, b, u = dsmc._draw(key, cfg)
-        r = u * majorant
-        ab = jnp.concatenate([a, b])
-        vab = V[ab]
-        va, vb = vab[: Kg + Kt], vab[Kg + Kt :]
-        g = va - vb
-        speed = jnp.sqrt(g[:, 0] ** 2 + g[:, 1] ** 2)
-        hit = r < speed
-        if kind == "ordered":  # dsmc._round's table, every slot pending; not ready: dropped
-            slot = jnp.arange(Kg + Kt, dtype=jnp.int32)
-            ids = cfg.particles + cfg.tracers
-            first = jnp.full(ids, Kg + Kt, jnp.int32).at[a].min(slot)
-            first = first.at[b].min(jnp.where(tracer, Kg + Kt, slot))
-            hit = hit & (first[a] >= slot) & (first[b] >= slot)
-        sigma = dsmc._unit_vector(g, speed, 2.0 * r / jnp.where(hit, speed, 1.0) - 1.0)
-        new_a, new_b = collide_tracer(
-            va,
-            vb,
-            sigma,
-            jnp.where(tracer, m.alpha0, m.alpha)[:, None],
-            jnp.where(tracer, m.delta0, m.delta)[:, None],
-            jnp.where(tracer, m.M, 0.5)[:, None],
-            jnp.where(tracer, 0.0, 0.5)[:, None],
-        )
-        hit2 = jnp.concatenate([hit, hit])[:, None]
-        V = V.at[ab].add(jnp.where(hit2, jnp.concatenate([new_a, new_b]) - vab, 0.0))
-        return V, jnp.sum(hit, dtype=jnp.int32)
+    every = jnp.ones(Kg + Kt, bool)
 
     def replica(s):
-        m = s.model
-        vmax, vtmax = jnp.sqrt(s.speed2_bound[0]), jnp.sqrt(s.speed2_bound[1])
-        majorant = jnp.where(tracer, vtmax + vmax + 2.0 * m.delta0, 2.0 * vmax + 2.0 * m.delta)
+        majorant = jnp.where(tracer, *dsmc._majorants(s)[::-1])
 
         def body(c, key):
-            V, n = one(c[0], key, m, majorant)
-            return (V, c[1] + n), None
+            a, b, u = dsmc._draw(key, cfg)
+            cand = (a, b, u * majorant, majorant, tracer)
+            ready = dsmc._ready(cand, every, cfg) if kind == "ordered" else every
+            unseen = dsmc._unseen(Kg + Kt, c[0].dtype)
+            V, seen = dsmc._collide_ready(c[0], cand, ready, unseen, s.model, cfg)
+            return (V, c[1] + jnp.sum(seen[0], dtype=jnp.int32)), None
 
         key, sub = jax.random.split(s.key)
         (V, n), _ = jax.lax.scan(body, (s.vel, s.collisions_gg), jax.random.split(sub, steps))
@@ -236,9 +212,8 @@ def numba_worker(steps, repeats):
 
 
 def child(kind, replicas, steps, repeats):
-    if (
-        kind == "numba"
-    ):  # the sequential reference is fast: 20x more steps, so its clock is not noise
+    if kind == "numba":
+        # the sequential reference is fast: 20x more steps, so that its clock is not noise
         out = numba_worker(20 * steps, repeats)
     elif kind == "jax":
         out = jax_worker(replicas, steps, repeats)

@@ -338,24 +338,44 @@ class _Tally(NamedTuple):
 
 def _round(V, cand, pending, seen, m: Model, config: Config):
     """Process every pending candidate that no earlier pending candidate (in slot order)
-    conflicts with: each marks the particles it changes (a, and b unless it is a tracer that
-    does not kick) in a table indexed by id (by id mod 2^k ≥ 16 n for a short list), and is
-    ready when no earlier candidate marked the entry of a or of b. Ready candidates change disjoint
-    particles, so they run at once and give what the sequential loop gives; two ids that share
-    an entry only delay the later candidate. ``seen`` collects, slot by slot, what the tally
-    needs (reduced once per chunk: small reductions are slow on XLA's CPU backend)."""
-    a, b, r, w, tracer = cand
+    conflicts with (:func:`_ready`): ready candidates change disjoint particles, so they run at
+    once (:func:`_collide_ready`) and give what the sequential loop gives."""
+    ready = _ready(cand, pending, config)
+    V, seen = _collide_ready(V, cand, ready, seen, m, config)
+    return V, pending & ~ready, seen
+
+
+def _writes_b(tracer, config: Config):
+    """Whether a candidate changes its particle b: a gas pair, or a tracer that kicks."""
+    return ~tracer if not config.kick else jnp.ones_like(tracer)
+
+
+def _ready(cand, pending, config: Config):
+    """The pending candidates that no earlier pending candidate changes a particle of: each
+    marks the particles it changes (a, and b if :func:`_writes_b`) in a table indexed by id
+    (by id mod 2^k ≥ 16 n for a short list), and is ready when no earlier candidate marked the
+    entry of a or of b; two ids that share an entry only delay the later candidate."""
+    a, b, _, _, tracer = cand
     n = a.shape[0]
     slot = jnp.arange(n, dtype=jnp.int32)
-    writes_b = ~tracer if not config.kick else jnp.ones_like(tracer)
     ids = config.particles + config.tracers
     size = 1 << (16 * n - 1).bit_length()
     ha, hb = (a, b) if size >= ids else (a & (size - 1), b & (size - 1))
     size = min(size, ids)
 
     first = jnp.full(size, n, jnp.int32).at[ha].min(jnp.where(pending, slot, n))
-    first = first.at[hb].min(jnp.where(pending & writes_b, slot, n))
-    ready = pending & (first[ha] >= slot) & (first[hb] >= slot)
+    first = first.at[hb].min(jnp.where(pending & _writes_b(tracer, config), slot, n))
+    return pending & (first[ha] >= slot) & (first[hb] >= slot)
+
+
+def _collide_ready(V, cand, ready, seen, m: Model, config: Config):
+    """Accept and collide the ``ready`` candidates, all from the velocities ``V`` as they are
+    (so they must change disjoint particles), and write the new velocities back. ``seen``
+    collects, slot by slot, what the tally needs (reduced once per chunk: small reductions are
+    slow on XLA's CPU backend)."""
+    a, b, r, w, tracer = cand
+    n = a.shape[0]
+    writes_b = _writes_b(tracer, config)
     # one gather and one scatter whose update depends on it, so that XLA updates V in place
     ab = jnp.concatenate([a, b])
     vab = V[ab]
@@ -387,7 +407,7 @@ def _round(V, cand, pending, seen, m: Model, config: Config):
         d4 + (s_new**2 - s_old**2),
         jnp.maximum(top, jnp.where(hit2, s_new, 0.0)),
     )
-    return V, pending & ~ready, seen
+    return V, seen
 
 
 def _unseen(n, dtype):
@@ -433,6 +453,13 @@ def _any(x, axes):
     return jax.lax.psum(x.astype(jnp.int32), axes) > 0 if axes else x
 
 
+def _majorants(s: State):
+    """w = 2 v_max + 2Δ ≥ |g| of a gas pair, w0 = v0_max + v_max + 2Δ0 of a tracer–gas pair,
+    from the tracked speed bounds (module docstring)."""
+    vmax, vtmax = jnp.sqrt(s.speed2_bound[0]), jnp.sqrt(s.speed2_bound[1])
+    return 2.0 * vmax + 2.0 * s.model.delta, vtmax + vmax + 2.0 * s.model.delta0
+
+
 def _collide_all(s: State, config: Config, key, axes=()):
     """One step's collisions (see the module docstring): floor(E + carry) candidates of each
     kind at the majorant rate (the fraction carried to the next step), drawn in chunks of
@@ -440,9 +467,7 @@ def _collide_all(s: State, config: Config, key, axes=()):
     as if one after the other in slot order, in dependency rounds."""
     m = s.model
     Kg, Kt = config.width_gg, config.width_tg
-    vmax, vtmax = jnp.sqrt(s.speed2_bound[0]), jnp.sqrt(s.speed2_bound[1])
-    w = 2.0 * vmax + 2.0 * m.delta
-    w0 = vtmax + vmax + 2.0 * m.delta0
+    w, w0 = _majorants(s)
     expected = jnp.stack([m.rate_gg * w, m.rate_tg * w0]) + s.carry
     n_cand = jnp.floor(expected)
     tracer = jnp.arange(Kg + Kt) >= Kg
