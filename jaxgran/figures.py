@@ -341,6 +341,14 @@ def _point_rows(label, method, n_sigma2, points, results, ref=None):
     return rows
 
 
+def _cell(column, text):
+    """A CSV cell read back: text for the label and method, an int for the collision count
+    (written ``2462523``, or ``2462523.0`` by earlier versions), a float otherwise."""
+    if column in ("label", "method"):
+        return text
+    return int(float(text)) if column == "collisions" else float(text)
+
+
 def _kept_rows(out, label, methods):
     """Rows of the methods not rerun, from the figure's previous CSV (if any)."""
     path = None if out is None else os.path.join(out, f"{label}.csv")
@@ -352,7 +360,7 @@ def _kept_rows(out, label, methods):
     for r in old:
         r["method"] = r.get("method") or "DSMC"  # CSVs from before the MD had DSMC only
         if r["method"] not in methods:
-            kept.append({k: v if k in ("label", "method") else float(v) for k, v in r.items() if v})
+            kept.append({k: _cell(k, v) for k, v in r.items() if v})
     return kept
 
 

@@ -315,7 +315,10 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     # an earlier DSMC run of fig.simcaseI: its rows are kept when only MD is rerun
     figures.fig_simcaseI(str(tmp_path), methods=("DSMC",), particles=100, tracers=8,
                          replicas=1, collision_times=2, equilibration=1)  # fmt: skip
+    dsmc_rows = (tmp_path / "fig.simcaseI.csv").read_text().splitlines()
     figures.fig_simcaseI(str(tmp_path), methods=("MD",), **tiny)
+    lines = (tmp_path / "fig.simcaseI.csv").read_text().splitlines()
+    assert [x for x in lines if ",DSMC," in x] == dsmc_rows[1:]  # kept verbatim (ints stay ints)
     figures.fig_simcaseIII(str(tmp_path), **tiny)
     figures.fig_msd(str(tmp_path), **{**tiny, "collision_times": 12})
     for label in ("fig.simcaseI", "fig.simcaseIII", "fig.MSD"):
