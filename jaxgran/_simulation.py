@@ -88,7 +88,7 @@ def msd_empty(grid: LagGrid, tracers, dtype=None):
     return (
         jnp.zeros((K, tracers, 2), dtype),
         jnp.full((K,), -1, jnp.int32),
-        jnp.zeros((tracers, L), dtype),
+        jnp.zeros((L, tracers), dtype),
         jnp.zeros((L,), dtype),
     )
 
@@ -109,7 +109,7 @@ def msd_record(msd, k, r, grid: LagGrid):
     d = r[None] - origin_r[sel]
     d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: summing an axis of 2 is slow
     col = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
-    msd_sum = msd_sum.at[:, col].add(d2.T, mode="drop")
+    msd_sum = msd_sum.at[col].add(d2, mode="drop")  # rows: lags (no transpose)
     msd_count = msd_count.at[col].add(jnp.ones_like(col, msd_count.dtype), mode="drop")
     return origin_r, origin_step, msd_sum, msd_count
 
@@ -134,7 +134,8 @@ def fit_D0(
     replicas, lag times, mean MSD, MSD per group and replica)."""
     L = len(grid.lags)
     count = np.asarray(msd_count).reshape(-1, L)
-    per_group = np.asarray(msd_sum).reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
+    msd = np.swapaxes(np.asarray(msd_sum).reshape(-1, L, tracers), 1, 2)  # (replicas, N0, L)
+    per_group = np.ascontiguousarray(msd).reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
     per_group = per_group / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
     per_group = per_group.reshape(-1, L)  # (replicas*groups, L)
     valid = count.min(axis=0) > 0

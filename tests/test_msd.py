@@ -21,7 +21,7 @@ def test_msd_ring_equals_brute_force(max_lag, every):
         starts = np.arange(0, ticks - lag, every)  # every origin whose age reached the lag
         d2 = np.sum((path[starts + lag] - path[starts]) ** 2, axis=-1)  # (origins, tracers)
         assert msd_count[i] == len(starts)
-        np.testing.assert_allclose(msd_sum[:, i], d2.sum(0), rtol=1e-12)
+        np.testing.assert_allclose(msd_sum[i], d2.sum(0), rtol=1e-12)
     assert grid.max_matches == max(
         sum((r + m * every) in grid.lags for m in range(grid.origins)) for r in range(every)
     )
