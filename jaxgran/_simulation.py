@@ -108,9 +108,9 @@ def msd_record(msd, k, r, grid: LagGrid):
     ok = (m >= 0) & (origin_step[sel] == k - (k % e + m * e)) & (origin_step[sel] >= 0)
     d = r[None] - origin_r[sel]
     d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: summing an axis of 2 is slow
-    col = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
-    msd_sum = msd_sum.at[col].add(d2, mode="drop")  # rows: lags (no transpose)
-    msd_count = msd_count.at[col].add(jnp.ones_like(col, msd_count.dtype), mode="drop")
+    row = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
+    msd_sum = msd_sum.at[row].add(d2, mode="drop")  # rows: lags (no transpose)
+    msd_count = msd_count.at[row].add(jnp.ones_like(row, msd_count.dtype), mode="drop")
     return origin_r, origin_step, msd_sum, msd_count
 
 
@@ -134,8 +134,9 @@ def fit_D0(
     replicas, lag times, mean MSD, MSD per group and replica)."""
     L = len(grid.lags)
     count = np.asarray(msd_count).reshape(-1, L)
-    msd = np.swapaxes(np.asarray(msd_sum).reshape(-1, L, tracers), 1, 2)  # (replicas, N0, L)
-    per_group = np.ascontiguousarray(msd).reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
+    # back to (replicas, N0, L), contiguous, so the group sums add in msd_record's old order
+    msd = np.ascontiguousarray(np.swapaxes(np.asarray(msd_sum).reshape(-1, L, tracers), 1, 2))
+    per_group = msd.reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
     per_group = per_group / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
     per_group = per_group.reshape(-1, L)  # (replicas*groups, L)
     valid = count.min(axis=0) > 0

@@ -525,7 +525,6 @@ def step(s: State, config: Config, axes=()) -> State:
     m = s.model
     key, sub = jax.random.split(s.key)
     vel, tally, carry = _collide_all(s, config, sub, axes)
-    rt = s.rt + vel[config.particles :] * m.dt
     k = s.step + 1
     s = dataclasses.replace(
         s,
@@ -533,7 +532,6 @@ def step(s: State, config: Config, axes=()) -> State:
         carry=carry,
         speed2_bound=jnp.maximum(s.speed2_bound, tally.speed2),
         moments=s.moments + tally.moments,
-        rt=rt,
         key=key,
         step=k,
         time=s.time + m.dt,
@@ -541,6 +539,7 @@ def step(s: State, config: Config, axes=()) -> State:
         collisions_tg=s.collisions_tg + tally.tg,
         violations=s.violations + tally.bad,
     )
+    s = dataclasses.replace(s, rt=s.rt + s.vt * m.dt)  # free flight with the new velocities
     s = jax.lax.cond(
         _any(k % config.steps_per_collision == 0, axes),
         lambda s: dataclasses.replace(s, **_exact_sums(s.vel, config)),
