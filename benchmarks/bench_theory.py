@@ -7,12 +7,17 @@ Measured in one run, on the same machine:
    ``scipy.optimize.brentq``, derivatives by central finite differences (timed on a random
    subset of the grid, since a full pass takes minutes; the rate is points per second);
 3. the same jitted grid with the paper's hand-derived derivatives (Eqs. a9, a17, a16 and
-   the hand derivatives of Eqs. 1.13.1b, 2.6.2, 4.13), implemented here only, to price autodiff.
+   the hand derivatives of Eqs. 1.13.1b, 2.6.2, 4.13), implemented here only, to price autodiff;
+4. the converged theory, ``sonine.solve`` at P = P0 = K = 4 (``jit`` of ``lax.map`` over
+   chunks of 10³ ``vmap``-ped points), on every
+   (points/sonine-points)-th point of the grid (aim: 10⁴ points in <= 60 s), and its cost
+   per point relative to the first-Sonine coefficients of row 1.
 
 The reference formulas below are an independent transcription of the paper (for the loop
 and the hand-derived variant), so the run also reports how far the three agree.
 
 Usage: python benchmarks/bench_theory.py [--points 100000] [--loop-points 10000] [--repeat 7]
+       [--sonine-points 10000]
 """
 
 import argparse
@@ -217,6 +222,7 @@ def main():
     ap.add_argument("--points", type=int, default=100_000)
     ap.add_argument("--loop-points", type=int, default=10000)
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--sonine-points", type=int, default=10_000)
     args = ap.parse_args()
 
     p = grid(args.points)
@@ -238,6 +244,22 @@ def main():
         f"median {t_hand * 1e3:.1f} ms -> {n / t_hand:,.0f} points/s"
     )
     print(f"cost of autodiff: {t_auto / t_hand:.2f}x the hand-derived time (aim <= 1.5x)")
+
+    m = min(args.sonine_points, n)
+    sub = jax.tree_util.tree_map(lambda x: x[:: n // m][:m], pj)
+    # chunks of 1000 lanes: one vmap over all 10⁴ needs ~17 GB of temporaries (Newton's
+    # forward-mode Jacobians on ~850 nodes per point) and thrashes; lax.map keeps ~2 GB
+    converged = jax.jit(lambda q: jax.lax.map(lambda r: jg.sonine.solve(r, 4), q, batch_size=1000))
+    first_s, t_s = timed(converged, sub, repeat=3)
+    s = jax.device_get(converged(sub))
+    print(
+        f"converged theory (sonine.solve, P = P0 = K = 4): {m} points, compile+first run "
+        f"{first_s:.1f} s, median of 3 {t_s:.1f} s (aim <= 60 s) -> {m / t_s:,.0f} points/s, "
+        f"{(t_s / m) / (t_auto / n):,.0f}x the first-Sonine cost per point; converged "
+        f"{np.mean(s.converged):.1%}, settled {np.mean(s.settled):.1%}, "
+        f"|D0/D0[1] - 1| median {np.median(np.abs(s.D0 / s.D0_1 - 1)):.3f}, "
+        f"max {np.max(np.abs(s.D0 / s.D0_1 - 1)):.3f}"
+    )
 
     rng = np.random.default_rng(0)
     idx = rng.choice(n, size=min(args.loop_points, n), replace=False)

@@ -9,7 +9,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 
 import importlib
 
-from . import checks, collisions, dsmc, gas, md, segregation, tracer, transport
+from . import checks, collisions, dsmc, gas, md, segregation, sonine, tracer, transport
 from ._roots import bracketed_root
 from .checks import PHI_MAX, RATIO_MAX
 from .gas import (
@@ -135,6 +135,7 @@ __all__ = [
     "segregation_sign",
     "self_diffusion",
     "solid_fraction",
+    "sonine",
     "stationary_temperature",
     "sweep",
     "thermal_diffusion_factor",

@@ -50,8 +50,10 @@ def _coefficients(args):
     p = _params(args)
     values = {k: float(v) for k, v in coefficients(p).items()}
     _trusted(values)
+    converged = None if args.sonine is None else _sonine(p, args)
     if args.json:
-        print(json.dumps(values, allow_nan=False))
+        print(json.dumps({**values, **({} if converged is None else {"sonine": converged})},
+                         allow_nan=False))  # fmt: skip
         return
     print(
         f"α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
@@ -60,6 +62,33 @@ def _coefficients(args):
     for key, value in values.items():
         symbol, text = DESCRIPTIONS[key]
         print(f"  {key:<12}{symbol:<13}{value:>+22.15e}   {text}")
+    if converged is not None:
+        print(f"converged Sonine theory, P={args.P or args.sonine} P0={args.P0 or args.sonine} "
+              f"K={args.sonine} (jaxgran.sonine):")  # fmt: skip
+        for key in ("delta_star", "gamma0", "D0"):
+            print(f"  {key:<12}{converged[key]:>+22.15e}")
+        for key in ("a", "b"):
+            print(f"  {key:<12}{' '.join(f'{x:+.6e}' for x in converged[key])}")
+        for flag in converged["flags"]:
+            print(f"  warning: {flag}")
+
+
+def _sonine(p, args):
+    """The ``"sonine"`` object of ``coefficients --sonine K``: the converged theory at orders
+    P = P0 = K unless --P/--P0 say otherwise; its flags (a result not to be trusted) kept."""
+    from .sonine import solve
+
+    K = args.sonine
+    s = solve(p, args.P or K, args.P0 or K, K)
+    values = dict(
+        order=K, P=s.P, P0=s.P0, K=s.K, delta_star=float(s.delta_star),
+        a=[float(x) for x in s.a], gamma0=float(s.gamma0), b=[float(x) for x in s.b],
+        D0=float(s.D0), D0_lower=float(s.D0_lower), gamma0_lower=float(s.gamma0_lower),
+        flags=s.flags,
+    )  # fmt: skip
+    if not bool(s.converged):
+        raise ValueError(f"the converged Sonine theory failed here: {'; '.join(s.flags)}")
+    return values
 
 
 def _trusted(values):
@@ -244,9 +273,10 @@ def _simulate(args, module, label, **options):
         **{k: getattr(args, k) for k in options},
     )
     r = {k: v for k, v in results[0].items() if k not in ("lags", "msd", "msd_groups")}
-    if args.json:
-        r = {k: _json_number(v) if isinstance(v, float) else v for k, v in r.items()}
-        print(json.dumps(r, allow_nan=False))  # a NaN error bar (one group) is null
+    if args.json:  # the c² histograms as lists; a NaN error bar (one group) is null
+        r = {k: [_json_number(float(x)) for x in v] if isinstance(v, np.ndarray) else
+             _json_number(v) if isinstance(v, float) else v for k, v in r.items()}  # fmt: skip
+        print(json.dumps(r, allow_nan=False))
         return
     print(
         f"{label}  α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
@@ -254,7 +284,8 @@ def _simulate(args, module, label, **options):
         f"replicas={args.replicas}"
     )
     for key, value in r.items():
-        print(f"  {key:<20}{value:>+22.12g}")
+        if np.ndim(value) == 0:  # the histograms (c2_bins, density_*) only in --json
+            print(f"  {key:<20}{value:>+22.12g}")
 
 
 def _dsmc(args):
@@ -392,6 +423,14 @@ def build_parser():
     coef = sub.add_parser("coefficients", help="all reduced coefficients at one parameter point")
     _add_params(coef)
     coef.add_argument("--json", action="store_true", help="print one JSON object")
+    coef.add_argument(
+        "--sonine",
+        type=int,
+        metavar="K",
+        help="also the converged (Galerkin-Sonine) Δ*, a, γ0, b, D0* at order K (jaxgran.sonine)",
+    )
+    coef.add_argument("--P", type=int, help="gas Sonine order with --sonine (default K)")
+    coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")
     coef.set_defaults(run=_coefficients)
 
     from .figures import DSMC_FIGURES, FIGURES, MD_FIGURES

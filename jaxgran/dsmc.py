@@ -33,7 +33,9 @@ so that XLA updates the velocities in place.
 
 Observables, stored without trajectories: tracer mean-square displacement on a log-spaced lag
 grid, averaged over tracers and time origins (separately for ``groups`` groups of tracers, for
-error bars), gas and tracer temperatures, the gas kurtosis a2, collision counts.
+error bars), gas and tracer temperatures, the gas kurtosis a2, collision counts; and once per
+mean free time (a snapshot) the tracer kurtosis and histograms of c² = v²/(2T/m) for the gas
+and the tracers, the distributions that :mod:`jaxgran.sonine` predicts.
 """
 
 from __future__ import annotations
@@ -133,6 +135,9 @@ class State:
     T_sum: jax.Array
     T0_sum: jax.Array
     a2_sum: jax.Array
+    snapshots: jax.Array  # per-τ snapshots of the velocity distributions
+    a2_tracer_sum: jax.Array  # Σ over snapshots of the tracer kurtosis
+    histogram: jax.Array  # (2, BINS) counts of c² (gas) and c0² (tracers) over snapshots
 
     @property
     def v(self):
@@ -270,6 +275,9 @@ def init(p: Params, config: Config, key) -> State:
             T_sum=None,
             T0_sum=None,
             a2_sum=None,
+            snapshots=None,
+            a2_tracer_sum=None,
+            histogram=None,
         ),
         config,
     )
@@ -288,6 +296,9 @@ def _fresh_observables(s: State, config: Config) -> State:
         T_sum=jnp.zeros(()),
         T0_sum=jnp.zeros(()),
         a2_sum=jnp.zeros(()),
+        snapshots=jnp.zeros(()),
+        a2_tracer_sum=jnp.zeros(()),
+        histogram=jnp.zeros((2, BINS)),
         collisions_gg=jnp.zeros((), jnp.int32),
         collisions_tg=jnp.zeros((), jnp.int32),
         violations=jnp.zeros((), jnp.int32),
@@ -304,6 +315,29 @@ def _exact_sums(vel, config) -> dict:
     return dict(
         speed2_bound=jnp.stack([jnp.max(gas), jnp.max(tracers)]),
         moments=jnp.stack([jnp.sum(gas), jnp.sum(gas**2), jnp.sum(tracers)]),
+    )
+
+
+BINS, C2_MAX = 30, 6.0
+"""The histograms of c² (units of 2T/m): BINS bins on [0, C2_MAX); the density of c² is
+e^{−c²}[1 + Σ a_p S_p(c²)] in 2-D (Sonine expansion), so the bins read it directly."""
+
+
+def _snapshot(s: State, config: Config) -> State:
+    """Exact moments and speed bounds from the velocities (collisions update them only
+    approximately), and a sample of the distributions: tracer kurtosis and c² histograms."""
+    v2 = s.vel[:, 0] ** 2 + s.vel[:, 1] ** 2
+    gas, tracers = v2[: config.particles], v2[config.particles :]
+    c2 = jnp.concatenate([gas / jnp.mean(gas), tracers / jnp.mean(tracers)])
+    species = (jnp.arange(c2.size) >= config.particles).astype(jnp.int32)
+    bins = jnp.floor(c2 * (BINS / C2_MAX)).astype(jnp.int32)
+    counted = jnp.where(bins < BINS, 1.0, 0.0)
+    return dataclasses.replace(
+        s,
+        **_exact_sums(s.vel, config),
+        snapshots=s.snapshots + 1,
+        a2_tracer_sum=s.a2_tracer_sum + kurtosis(jnp.mean(tracers), jnp.mean(tracers**2)),
+        histogram=s.histogram.at[species, jnp.minimum(bins, BINS - 1)].add(counted),
     )
 
 
@@ -547,7 +581,7 @@ def step(s: State, config: Config, axes=()) -> State:
     s = dataclasses.replace(s, rt=s.rt + s.vt * m.dt)  # free flight with the new velocities
     s = jax.lax.cond(
         _any(k % config.steps_per_collision == 0, axes),
-        lambda s: dataclasses.replace(s, **_exact_sums(s.vel, config)),
+        lambda s: _snapshot(s, config),
         lambda s: s,
         s,
     )
@@ -611,6 +645,26 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         * float(np.sum(s.collisions_gg))
         / (config.particles * float(np.sum(s.time))),
         violations=int(np.sum(s.violations)),
+        **_distributions(s),
+    )
+
+
+def _distributions(s: State) -> dict:
+    """The snapshot observables of :func:`measure`: the tracer kurtosis a2_tracer and the
+    densities of c² (``c2_bins`` edges; ``density_gas``, ``density_tracer``, normalized over
+    [0, ∞) so that they compare with e^{−c²}[1 + Σ a_p S_p(c²)]), from ``snapshots``
+    snapshots (summed over replicas)."""
+    snapshots = float(np.sum(s.snapshots))
+    counts = np.sum(np.reshape(s.histogram, (-1, 2, BINS)), axis=0)
+    width = C2_MAX / BINS
+    sizes = np.array([s.v.shape[-2], s.vt.shape[-2]]) * max(snapshots, 1.0)
+    density = counts / (sizes[:, None] * width)
+    return dict(
+        a2_tracer=float(np.sum(s.a2_tracer_sum)) / snapshots if snapshots else float("nan"),
+        snapshots=snapshots,
+        c2_bins=np.linspace(0.0, C2_MAX, BINS + 1),
+        density_gas=density[0],
+        density_tracer=density[1],
     )
 
 

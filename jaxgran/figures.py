@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import os
 import sys
@@ -233,6 +234,51 @@ def fig_seg3(out="figures"):
     return _save(fig, rows, "fig_seg3", out)
 
 
+def fig_sonine_convergence(out="figures", orders=None):
+    """fig.sonine_convergence: the converged theory against the Sonine order P = P0 = K at the
+    case II points (μ = ω², α = α0 = 0.8, λ = 2, nσ² = 0.1): D0*, γ0 relative to first
+    Sonine (order 1, the paper), and the gas and tracer kurtosis a2, b2."""
+    from .gas import solid_fraction
+
+    points = [
+        dict(alpha=0.8, lam=2.0, size_ratio=w, mass_ratio=w**2, phi=solid_fraction(0.1))
+        for w in SIMCASE_II_OMEGAS
+    ]
+    solved = {k: _converged(points, k) for k in orders or range(1, SONINE_ORDER + 1)}
+    rows = [
+        dict(label="fig.sonine_convergence", order=k, **q, D0=s.D0[i], gamma0=s.gamma0[i],
+             D0_ratio=s.D0[i] / s.D0_1[i], gamma0_ratio=s.gamma0[i] / s.gamma0_1[i],
+             a2=s.a[i, 0] if k > 1 else 0.0, b2=s.b[i, 0] if k > 1 else 0.0,
+             settled=bool(s.settled[i]))
+        for k, s in solved.items() for i, q in enumerate(points)
+    ]  # fmt: skip
+    fig, axes = _panels(3)
+    colors = jnp.linspace(0.0, 1.0, len(points))
+    for i, q in enumerate(points):
+        mine = [r for r in rows if r["size_ratio"] == q["size_ratio"]]
+        color = plt_color(float(colors[i]))
+        kw = dict(color=color, marker="o", ms=3, label=f"$\\omega={q['size_ratio']:g}$")
+        axes[0].plot([r["order"] for r in mine], [r["D0_ratio"] for r in mine], **kw)
+        axes[1].plot([r["order"] for r in mine], [r["gamma0_ratio"] for r in mine], **kw)
+        axes[2].plot([r["order"] for r in mine], [r["b2"] for r in mine], **kw)
+    gas = [r for r in rows if r["size_ratio"] == points[0]["size_ratio"]]
+    axes[2].plot([r["order"] for r in gas], [r["a2"] for r in gas], "k--", label="gas $a_2$")
+    for ax, text in zip(axes, (r"$D_0^*/D_0^*[1]$", r"$\gamma_0/\gamma_0[1]$", r"$b_2$ (tracer)")):
+        ax.set_xlabel(r"Sonine order $P=P_0=K$")
+        ax.set_ylabel(text)
+    axes[0].legend(fontsize=6)
+    axes[2].legend(fontsize=6)
+    fig.suptitle(r"case II: $\mu=\omega^2$, $\alpha=\alpha_0=0.8$, $\lambda=2$, $n\sigma^2=0.1$")
+    return _save(fig, rows, "fig.sonine_convergence", out)
+
+
+def plt_color(x):
+    """A colour of the viridis map at x ∈ [0, 1]."""
+    from matplotlib import colormaps
+
+    return colormaps["viridis"](0.9 * x)
+
+
 FIGURES = {
     "fig1": fig1,
     "fig2": fig2,
@@ -241,6 +287,7 @@ FIGURES = {
     "fig_seg1b": fig_seg1b,
     "fig_seg2": fig_seg2,
     "fig_seg3": fig_seg3,
+    "fig.sonine_convergence": fig_sonine_convergence,
 }
 
 
@@ -289,7 +336,37 @@ MD_DENSITIES_III = (0.05, 0.1, 0.2, 0.3, 0.4)
 MD_MARKERS = {0.05: "x", 0.1: "o", 0.2: "^", 0.3: "D", 0.4: "s"}
 SIM_COLUMNS = ["label", "method", "n_sigma2", *PARAM_COLUMNS[:-2], "lam", "D0", "D0_err",
                "theory_D0", "deviation", "ratio", "ratio_err", "theory_ratio", "T",
-               "delta_star", "gamma0", "collisions"]  # fmt: skip
+               "delta_star", "gamma0", "collisions", "theory_D0_sonine", "theory_ratio_sonine",
+               "theory_gamma0", "theory_gamma0_sonine", "a2", "theory_a2_sonine", "a2_tracer",
+               "theory_b2_sonine", "sonine_settled"]  # fmt: skip
+SONINE_ORDER = 6
+"""P = P0 = K of the converged theory drawn beside first Sonine (the highest the quadrature
+takes, :data:`jaxgran.sonine.MAX_DEGREE`)."""
+
+
+@functools.cache
+def _solve(order):
+    from . import sonine
+
+    return jax.jit(jax.vmap(lambda p: sonine.solve(p, order)))
+
+
+_CHUNK = 64  # every batch padded to chunks of this size: one compilation per order
+
+
+def _converged(points, order=None):
+    """The converged theory (:func:`jaxgran.sonine.solve`, default order SONINE_ORDER) at a
+    list of parameter dicts, as one Solution of arrays."""
+    points = [{**Params().__dict__, "alpha0": q["alpha"], **q} for q in points]
+    n = len(points)
+    points += [points[-1]] * (-n % _CHUNK)
+    solve = _solve(order or SONINE_ORDER)
+    chunks = [
+        jax.device_get(solve(Params(**{f: jnp.asarray([float(q[f]) for q in points[k : k + _CHUNK]])
+                                       for f in FIELDS})))
+        for k in range(0, len(points), _CHUNK)
+    ]  # fmt: skip
+    return jax.tree_util.tree_map(lambda *x: np.concatenate(x)[:n], *chunks)
 
 
 def _simulate(method, points, n_sigma2, **run_kw):
@@ -334,6 +411,8 @@ def _point_rows(label, method, n_sigma2, points, results, ref=None):
             delta_star=r["delta_star"],
             gamma0=r["gamma0"],
             collisions=r["collisions"],
+            a2=r["a2"],
+            a2_tracer=r.get("a2_tracer", ""),
         )
         if ref is not None:
             r1 = results[ref(q)]
@@ -369,6 +448,22 @@ def _kept_rows(out, label, methods):
 
 
 def _save_points(fig, rows, label, out):
+    """Save a simulation figure, its rows completed with the converged theory: D0* and, for
+    rows with a ratio, D0*(α)/D0*(1) (the elastic point has Δ = 0, so any λ); rows kept from
+    an earlier CSV that already have them keep theirs."""
+    new = [r for r in rows if r.get("theory_D0_sonine", "") == ""]
+    params = [{f: r[f] for f in FIELDS if f in r} for r in new]
+    s = _converged(params + [{**q, "alpha": 1.0, "alpha0": 1.0} for q in params]) if new else None
+    n = len(new)
+    for k, r in enumerate(new):
+        r["theory_D0_sonine"] = float(s.D0[k])
+        r["theory_gamma0"] = float(s.gamma0_1[k])
+        r["theory_gamma0_sonine"] = float(s.gamma0[k])
+        r["theory_a2_sonine"] = float(s.a[k, 0])
+        r["theory_b2_sonine"] = float(s.b[k, 0])
+        r["sonine_settled"] = bool(s.settled[k])
+        if r.get("ratio", "") != "":
+            r["theory_ratio_sonine"] = float(s.D0[k] / s.D0[n + k])
     rows = [{c: r.get(c, "") for c in SIM_COLUMNS} for r in rows]
     return _save(fig, rows, label, out)
 
@@ -430,7 +525,11 @@ def fig_simcaseI(out="figures", methods=("DSMC",), **run_kw):
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     for lam, color in ((0.5, "tab:blue"), (4.0, "tab:red")):
         _, c = _alpha_curves(Params(lam=lam))
-        ax.plot(ALPHAS, c["D0"] / c["D0"][-1], color=color, label=f"theory, $\\lambda={lam:g}$")
+        ax.plot(
+            ALPHAS, c["D0"] / c["D0"][-1], color=color, label=f"first Sonine, $\\lambda={lam:g}$"
+        )
+        s = _converged([dict(alpha=a, alpha0=a, lam=lam, phi=0.0) for a in ALPHAS]).D0
+        ax.plot(ALPHAS, s / s[-1], "--", color=color, label=f"converged ($K={SONINE_ORDER}$)")
         _draw_points(
             ax,
             [r for r in rows if r["lam"] == lam],
@@ -473,6 +572,11 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
     )(jnp.asarray(w_line))
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     ax.plot(w_line, np.asarray(line), "k-", label="theory (first Sonine)")
+    converged = _converged(
+        [dict(alpha=alpha, alpha0=alpha, lam=lam, size_ratio=w, mass_ratio=w**2,
+              phi=solid_fraction(n_sigma2)) for w in w_line]
+    )  # fmt: skip
+    ax.plot(w_line, converged.D0, "k--", label=f"converged theory ($P=P_0=K={SONINE_ORDER}$)")
     _draw_points(ax, rows, "size_ratio", "D0", "D0_err", "k", lambda m, n: m)
     ax.set_xlabel(r"$\omega=\sigma_0/\sigma$ ($\mu=\omega^2$)")
     ax.set_ylabel(r"$D_0^*$")
@@ -588,11 +692,59 @@ def fig_msd_dsmc(out="figures", **run_kw):
     return _msd_figure(out, "fig.MSD_dsmc", "DSMC", title, False, **run_kw)
 
 
+def fig_distributions(out="figures", **run_kw):
+    """fig.distributions: the DSMC's velocity distributions against the Sonine expansions, at
+    two case II points (ω = 0.5 and 2, μ = ω², α = α0 = 0.8, λ = 2, nσ² = 0.1): the density of
+    c² over e^{−c²} minus one, for the gas and the tracer, with the converged theory
+    Σ a_p S_p(c²) (P = P0 = SONINE_ORDER) and first Sonine (0, the Maxwellian)."""
+    points = [dict(alpha=0.8, alpha0=0.8, lam=2.0, size_ratio=w, mass_ratio=w**2)
+              for w in (0.5, 2.0)]  # fmt: skip
+    results = _simulate("DSMC", points, 0.1, **{**DSMC_RUN, "replicas": 8, **run_kw})
+    from .gas import solid_fraction
+
+    theory = _converged([{**q, "phi": solid_fraction(0.1)} for q in points])
+    fig, axes = _panels(2, width=4.6)
+    rows = []
+    for i, (q, r) in enumerate(zip(points, results)):
+        edges = np.asarray(r["c2_bins"])
+        u = 0.5 * (edges[1:] + edges[:-1])
+        width = edges[1] - edges[0]
+        maxwell = (np.exp(-edges[:-1]) - np.exp(-edges[1:])) / width  # bin averages
+        uu = np.linspace(0.0, edges[-1], 121)
+        for ax, species, coef, size in (
+            (axes[0], "gas", theory.a[i], DSMC_RUN["particles"]),
+            (axes[1], "tracer", theory.b[i], DSMC_RUN["tracers"]),
+        ):
+            density = np.asarray(r[f"density_{species}"])
+            # Poisson error of the bin counts (snapshots one τ apart: roughly independent)
+            err = density / np.sqrt(np.maximum(density * width * size * r["snapshots"], 1.0))
+            color = "tab:blue" if i == 0 else "tab:red"
+            ax.errorbar(u, density / maxwell - 1, yerr=err / maxwell, fmt="o", ms=3, color=color,
+                        capsize=1.5, label=f"DSMC $\\omega={q['size_ratio']:g}$")  # fmt: skip
+            text = f"Sonine $P={SONINE_ORDER}$, $\\omega={q['size_ratio']:g}$"
+            curve = np.polynomial.laguerre.lagval(uu, np.r_[0.0, 0.0, coef])
+            ax.plot(uu, curve, "-", color=color, lw=1, label=text)
+            sonine = np.polynomial.laguerre.lagval(u, np.r_[0.0, 0.0, coef])
+            rows += [dict(label="fig.distributions", species=species, size_ratio=q["size_ratio"],
+                          mass_ratio=q["mass_ratio"], c2=x, density=d, density_err=e,
+                          maxwellian=m, sonine=y)
+                     for x, d, e, m, y in zip(u, density, err, maxwell, sonine)]  # fmt: skip
+    for ax, title in zip(axes, ("gas", "tracer")):
+        ax.axhline(0.0, color="k", lw=0.8, ls=":", label="Maxwellian (first Sonine)")
+        ax.set_xlabel(r"$c^2 = v^2/(2T/m)$")
+        ax.set_ylabel(r"$f(c^2)/e^{-c^2} - 1$")
+        ax.set_title(title)
+        ax.set_ylim(-0.6, 0.6)
+        ax.legend(fontsize=6)
+    return _save(fig, rows, "fig.distributions", out)
+
+
 SIM_CASES = ("fig.simcaseI", "fig.simcaseII")
 DSMC_FIGURES = {
     "fig.simcaseI": fig_simcaseI,
     "fig.simcaseII": fig_simcaseII,
     "fig.MSD_dsmc": fig_msd_dsmc,
+    "fig.distributions": fig_distributions,
 }
 MD_FIGURES = {
     "fig.MSD": fig_msd,

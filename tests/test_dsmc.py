@@ -327,11 +327,12 @@ def test_dsmc_cli_bad_input(args, text):
     assert len(lines) == 1 and text in lines[0], out.stderr
 
 
-def test_dsmc_figures_write_their_numbers(tmp_path):
+def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):
     import pandas as pd
 
-    from jaxgran import figures
+    from jaxgran import figures, sonine
 
+    monkeypatch.setattr(figures, "SONINE_ORDER", 2)  # the converged columns: a cheap order
     tiny = dict(particles=200, tracers=16, collision_times=10, equilibration=2)
     figures.fig_simcaseI(str(tmp_path), **tiny)
     figures.fig_simcaseII(str(tmp_path), **tiny)
@@ -347,5 +348,10 @@ def test_dsmc_figures_write_their_numbers(tmp_path):
         np.testing.assert_allclose(r.ratio, r.D0 / ref.D0, rtol=1e-12)
     two = pd.read_csv(tmp_path / "fig.simcaseII.csv")
     np.testing.assert_allclose(two.mass_ratio, two.size_ratio**2)
+    r = two.iloc[0]  # the converged columns are sonine.solve's
+    s = sonine.solve(jg.Params(alpha=0.8, size_ratio=r.size_ratio, mass_ratio=r.mass_ratio,
+                               phi=r.phi, lam=2.0), 2)  # fmt: skip
+    np.testing.assert_allclose([r.theory_D0_sonine, r.theory_gamma0_sonine, r.theory_a2_sonine],
+                               [s.D0, s.gamma0, s.a[0]], rtol=1e-10)  # fmt: skip
     msd = pd.read_csv(tmp_path / "fig.MSD_dsmc.csv")
     assert set(msd.alpha) == {0.2, 0.5, 0.8} and (msd.msd > 0).all()

@@ -16,7 +16,7 @@ def figures_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("figures")
     run = run_cli("figures", "--out", str(out))
     assert run.returncode == 0, run.stderr
-    assert "[7/7]" in run.stderr  # the progress display
+    assert f"[{len(FIGURES)}/{len(FIGURES)}]" in run.stderr  # the progress display
     return out
 
 

@@ -1,0 +1,461 @@
+"""Beyond first Sonine: the homogeneous Enskog solution and D0* at any order (d = 2).
+
+The paper takes Maxwellian steady states and one Sonine term for the diffusion response.
+Here both are expanded in 2-D Sonine polynomials, S_p = L_p^{(0)} and L_k^{(1)}:
+
+    gas      f  = f_M(T)  [1 + Σ_{p=2..P}  a_p S_p(c²)],     c  = v/√(2T/m),
+    tracer   f0 = f0M(T0) [1 + Σ_{p=2..P0} b_p S_p(c0²)],    c0 = v/√(2T0/m0),
+    D0       B0 ∝ f0M V Σ_{k<K} β_k L_k^{(1)}(c0²)           (Eqs. 3.4, 3.7, 4.2),
+
+and the truncated equations are the Galerkin projections of the homogeneous Enskog
+equation: ⟨S_p(c1'²) − S_p(c1²)⟩ = 0 for p = 1..P (unknowns Δ*, a_2..a_P; p = 1 is ζ* = 0),
+the same for the tracer (unknowns γ0, b_2..b_P0), and for D0 the K×K system of Eq. (3.7)
+tested with V L_j^{(1)}. P = P0 = K = 1 is the paper's theory (Eqs. 1.17, 2.6.2, 4.4, 4.7).
+
+Collision moments come from the weak form with the direct rule only (Eqs. 1.2, 2.2.2bis),
+
+    ∫ψ J0[f0, f] = σ̄χ0 ∫dv1 dv2 f0(v1) f(v2) ∫dσ̂ Θ(σ̂·g)(σ̂·g) [ψ(v1') − ψ(v1)],
+    v1' = v1 − M[(1+α0)(σ̂·g) + 2Δ0]σ̂,
+
+evaluated exactly by Gaussian quadrature. Each velocity is scaled by its own thermal speed
+and the pair rotated, c1 = s x + t y, c2 = −t x + s y (s² = 1/(1+θ), t² = θ/(1+θ)), so that
+the weight is e^{−x²−y²} with Jacobian 1 and g ∝ x. The integrand is a joint rotation
+invariant, so σ̂ may be fixed to ê1 (a factor 2π): then Θ is the range x1 > 0, the collision
+changes only the first component of c1, c1' = c1 − q ê1 with q = M(1+α0) x1/s + 2MΔ0*√θ,
+and the second components (c1₂, c2₂) are independent Gaussians. What remains is a
+polynomial in (x1, y1, c1₂², c2₂²) integrated
+
+- in x1 ∈ (0, ∞) with weight 2x1 e^{−x1²}: u = x1², the even part in x1 on Gauss–Laguerre
+  nodes, the odd part on generalized Gauss–Laguerre (u^{1/2} e^{−u}) nodes;
+- in y1 on Gauss–Hermite nodes, and in c1₂², c2₂² on Gauss–Laguerre (u^{−1/2} e^{−u}) nodes,
+
+each rule sized from the degree of its integrand, so every moment is exact (to rounding)
+and smooth in (α, α0, λ, μ, ω, γ0, a, b): ``jit``, ``vmap`` and ``grad`` apply. The roots
+are found by Newton's method and differentiated implicitly (:func:`jax.lax.custom_root`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from . import gas, tracer, transport
+from .checks import checked
+from .params import Params
+
+__all__ = ["MAX_DEGREE", "SETTLED", "Solution", "cooling_rate", "diffusion_matrix", "solve"]
+
+MAX_DEGREE = 40
+"""Highest total polynomial degree of a collision integrand (in the velocities) that the
+rules integrate to ~1e-14: 2(2·P0 + P) for the tracer's HSS, 6P for the gas's, 2(2K − 1 + P)
+for D0 (so P = P0 = K ≤ 6). Beyond it the Gauss weights of the largest nodes lose accuracy
+(1e-8 at degree 60), and :func:`solve` raises instead."""
+
+_NEWTON_STEPS = 30
+SETTLED = 0.01
+"""A solution is ``settled`` when γ0 and D0* moved by less than this from one order lower."""
+
+
+# ---------------------------------------------------------------- quadrature rules
+
+
+@functools.cache
+def _laguerre_rule(n: int, a: float):
+    """n-point Gauss rule for the weight u^a e^{−u}/Γ(a+1) on (0, ∞) (Golub–Welsch on the
+    Jacobi matrix of the generalized Laguerre recurrence); weights sum to 1."""
+    if n == 0:
+        return np.zeros(0), np.zeros(0)
+    k = np.arange(n, dtype=float)
+    off = np.sqrt(k[1:] * (k[1:] + a))
+    nodes, vectors = np.linalg.eigh(np.diag(2 * k + a + 1) + np.diag(off, 1) + np.diag(off, -1))
+    return nodes, vectors[0] ** 2
+
+
+@functools.cache
+def _split_rule(degree: int):
+    """Signed nodes and weights with Σ w P(x) = ∫_0^∞ 2x e^{−x²} P(x) dx exactly for every
+    polynomial P of the given degree: with u = x², the even part (P(√u) + P(−√u))/2 is a
+    polynomial in u (Gauss–Laguerre), the odd part (P(√u) − P(−√u))/(2√u) another one
+    against u^{1/2} e^{−u} (generalized Gauss–Laguerre, Γ(3/2) = √π/2)."""
+    u0, w0 = _laguerre_rule(degree // 2 + 1, 0.0)
+    u1, w1 = _laguerre_rule((degree + 1) // 2, 0.5)
+    r0, r1 = np.sqrt(u0), np.sqrt(u1)
+    odd = 0.5 * math.sqrt(math.pi) / 2 * w1 / r1
+    return np.concatenate([r0, -r0, r1, -r1]), np.concatenate([w0 / 2, w0 / 2, odd, -odd])
+
+
+@functools.cache
+def _half_line_rule(degree: int):
+    """The Gauss rule of the weight 2x e^{−x²} on (0, ∞): degree//2 + 1 nodes, exact to the
+    given degree, half the nodes of :func:`_split_rule` (which it equals on polynomials).
+
+    Its recurrence comes from the discretized Stieltjes procedure (Gautschi) on Gauss–Legendre
+    panels over (0, 18), a positive discrete measure whose moments equal the weight's to
+    rounding (e^{−18²} is far below it); accurate to ~1e-14 up to ``MAX_DEGREE``.
+    """
+    n = degree // 2 + 1
+    g, gw = np.polynomial.legendre.leggauss(60)
+    edges = np.linspace(0.0, 18.0, 37)
+    half = 0.5 * np.diff(edges)[:, None]
+    x = (edges[:-1, None] + half * (g + 1)).ravel()
+    w = (half * gw).ravel() * 2 * x * np.exp(-(x**2))
+    diag, off = np.zeros(n), np.zeros(n)
+    previous, current, norm_prev = np.zeros_like(x), np.ones_like(x), 1.0
+    for k in range(n):
+        norm = np.sum(w * current**2)
+        diag[k] = np.sum(w * x * current**2) / norm
+        off[k] = norm / norm_prev
+        previous, current = current, (x - diag[k]) * current - (off[k] if k else 0) * previous
+        norm_prev = norm
+    nodes, vectors = np.linalg.eigh(
+        np.diag(diag) + np.diag(np.sqrt(off[1:]), 1) + np.diag(np.sqrt(off[1:]), -1)
+    )
+    return nodes, vectors[0] ** 2
+
+
+@functools.cache
+def _gauss_rule(degree: int):
+    """Gauss–Hermite nodes and weights for e^{−y²}/√π, exact to the given degree."""
+    y, w = np.polynomial.hermite.hermgauss(degree // 2 + 1)
+    return y, w / math.sqrt(math.pi)
+
+
+def _square_rule(degree: int):
+    """Nodes z = y² and weights for a Gaussian y (e^{−y²}/√π): exact for polynomials in z
+    of the given degree (Gauss–Laguerre with u^{−1/2} e^{−u})."""
+    return _laguerre_rule(degree // 2 + 1, -0.5)
+
+
+def _laguerre(x, n: int, a: float = 0.0):
+    """L_0^{(a)}(x) … L_n^{(a)}(x), stacked on a new leading axis (three-term recurrence)."""
+    values = [jnp.ones_like(x), 1.0 + a - x]
+    for k in range(1, n):
+        values.append(((2 * k + 1 + a - x) * values[k] - (k + a) * values[k - 1]) / (k + 1))
+    return jnp.stack(values[: n + 1])
+
+
+def _series(coefficients, x, a: float = 0.0):
+    """Σ_k coefficients[k] L_k^{(a)}(x)."""
+    return jnp.tensordot(coefficients, _laguerre(x, len(coefficients) - 1, a), axes=1)
+
+
+# ---------------------------------------------------------------- the collision geometry
+
+
+class _Pair:
+    """One tracer–gas (or gas–gas) collision in the rotated coordinates of the module
+    docstring, on the tensor-product nodes that integrate a polynomial of total degree
+    ``2 * half_degree`` in (x1, y1) exactly. Axes: (x1, y1, c1₂² or c2₂²)."""
+
+    def __init__(self, mass_ratio, gamma0, alpha0, delta0_star, half_degree: int):
+        if 2 * half_degree > MAX_DEGREE:
+            raise ValueError(
+                f"Sonine orders too high for the quadrature: an integrand of degree "
+                f"{2 * half_degree} > MAX_DEGREE = {MAX_DEGREE} (keep 2·P0 + P ≤ 20, 3P ≤ 20 "
+                "and 2K − 1 + P ≤ 20, e.g. P = P0 = K ≤ 6)"
+            )
+        self.dtype = jnp.result_type(mass_ratio, gamma0, alpha0, delta0_star, 1.0)
+        x, wx = self.rule(_half_line_rule, 2 * half_degree)
+        y, wy = self.rule(_gauss_rule, 2 * half_degree)
+        x, y = x[:, None, None], y[None, :, None]
+        theta = mass_ratio / gamma0
+        M = 1.0 / (1.0 + mass_ratio)
+        self.s, self.t = 1.0 / jnp.sqrt(1.0 + theta), jnp.sqrt(theta / (1.0 + theta))
+        self.a1 = self.s * x + self.t * y  # tracer velocity, component along σ̂
+        self.b1 = -self.t * x + self.s * y  # gas velocity, component along σ̂
+        self.q = M * (1.0 + alpha0) / self.s * x + 2.0 * M * delta0_star * jnp.sqrt(theta)
+        self.weights = wx[:, None] * wy[None, :]
+
+    def rule(self, rule, degree):
+        """The nodes and weights of ``rule(degree)`` in the dtype of the collision (float32
+        inputs stay float32)."""
+        return tuple(jnp.asarray(x, self.dtype) for x in rule(degree))
+
+    def gas_average(self, g):
+        """⟨G(c2²)⟩ over c2₂ at each (x1, y1) node, G = Σ g_j S_j."""
+        z, w = self.rule(_square_rule, len(g) - 1)
+        return _series(g, self.b1**2 + z) @ w
+
+    def expect(self, tracer_part, g):
+        """E[tracer_part · G] with tracer_part(c1₂² nodes) of shape (..., x1, y1, nodes)
+        averaged over its last axis with the weights it returns: a tuple (values, w)."""
+        values, w = tracer_part
+        return jnp.einsum("...xyz,z,xy,xy->...", values, w, self.gas_average(g), self.weights)
+
+    def rate(self, expectation):
+        """The weak-form collision integral in units of σ̄χ0 n0 n v0 from its expectation:
+        the 2π of σ̂, the 1/2 √π √π of the weights and the relative speed v0/t."""
+        return math.sqrt(math.pi) * expectation / self.t
+
+
+def _hss_moments(pair: _Pair, f, g, orders: int):
+    """⟨S_p(c1'²) − S_p(c1²)⟩ for p = 1..orders (rates as in :meth:`_Pair.rate`), tracer
+    distribution coefficients ``f`` (Σ f_i S_i(c1²)), gas ``g``."""
+    z, w = pair.rule(_square_rule, len(f) - 1 + orders)
+    before, after = pair.a1**2 + z, (pair.a1 - pair.q) ** 2 + z
+    change = _laguerre(after, orders)[1:] - _laguerre(before, orders)[1:]
+    return pair.rate(pair.expect((_series(f, before) * change, w), g))
+
+
+def _hss_degree(f, g, orders):
+    return len(f) - 1 + len(g) - 1 + orders
+
+
+# ---------------------------------------------------------------- public moments
+
+
+def _coefficients(values, dtype):
+    """(1, 0, values...) — b1 = 0 because T (or T0) is the exact temperature."""
+    values = jnp.asarray(values, dtype).reshape(-1)
+    head = jnp.array([1.0, 0.0], dtype)[: 1 + (values.size > 0)]
+    return jnp.concatenate([head, values])
+
+
+def _tracer_pair(p: Params, gamma0, delta0_star, half_degree):
+    d0 = tracer.delta0_star(p) if delta0_star is None else delta0_star
+    return _Pair(p.mass_ratio, gamma0, p.alpha0, d0, half_degree)
+
+
+def _gas_pair(alpha, delta_star, half_degree):
+    return _Pair(1.0, 1.0, alpha, delta_star, half_degree)
+
+
+@checked
+def cooling_rate(p: Params, gamma0, a=(), b=(), delta0_star=None):
+    """Reduced tracer cooling rate ζ0* = −(σ̄/σ)χ0 ⟨c0'² − c0²⟩ (Eq. 2.6.2 when a = b = ()),
+    for gas and tracer distributions with Sonine coefficients a = (a2, …) and b = (b2, …);
+    ``delta0_star=None`` means λΔ* with Δ* of Eq. (1.17).
+
+    ``p.mass_ratio = p.size_ratio = 1``, ``alpha0 = alpha``, ``lam = 1`` and γ0 = 1 give the
+    gas cooling rate ζ* of Eq. (1.16) with χ0 = χ.
+    """
+    dtype = jnp.result_type(gamma0, p.alpha, 1.0)
+    f, g = _coefficients(b, dtype), _coefficients(a, dtype)
+    pair = _tracer_pair(p, gamma0, delta0_star, _hss_degree(f, g, 1))
+    change = _hss_moments(pair, f, g, 1)[0]  # ⟨S_1' − S_1⟩ = −⟨c'² − c²⟩
+    return p.sigma_bar * tracer.chi0(p.phi, p.size_ratio) * change
+
+
+@checked
+def diffusion_matrix(p: Params, gamma0, a=(), K: int = 1, delta0_star=None):
+    """The K×K Galerkin matrix of the tracer's diffusion equation (3.7) in the paper's
+    reduction (units of ν): Λ_jk = −(σ̄/σ)χ0 ∫ V L_j^{(1)} · J0[f0M V L_k^{(1)}, f] / norm,
+    with f the gas HSS of Sonine coefficients a. Λ_00 is ν_D* (Eq. 4.7). ``delta0_star``
+    as in :func:`cooling_rate`."""
+    dtype = jnp.result_type(gamma0, p.alpha, 1.0)
+    g = _coefficients(a, dtype)
+    pair = _tracer_pair(p, gamma0, delta0_star, 2 * K - 1 + len(g) - 1)
+    z, w = pair.rule(_square_rule, 2 * K - 1)
+    a1, q = pair.a1, pair.q
+    before = a1**2 + z
+    trial = _laguerre(before, K - 1, 1.0)
+    test_after = _laguerre((a1 - q) ** 2 + z, K - 1, 1.0) * (a1 * (a1 - q) + z)
+    change = test_after[:, None] - (before * trial)[:, None]
+    values = (change * trial[None, :], w)
+    return -p.sigma_bar * tracer.chi0(p.phi, p.size_ratio) * pair.rate(pair.expect(values, g))
+
+
+def _diffusion_source(b, K: int, dtype):
+    """R_j = ∫_0^∞ u L_j^{(1)}(u) e^{−u} [1 + Σ b_p S_p(u)] du, the right-hand side of the
+    tested Eq. (3.7); R_0 = 1 whatever b (S_p ⊥ u for p ≥ 2)."""
+    f = _coefficients(b, dtype)
+    u, w = (jnp.asarray(x, dtype) for x in _laguerre_rule((K - 1 + len(f) - 1) // 2 + 1, 1.0))
+    return _laguerre(u, K - 1, 1.0) @ (w * _series(f, u))
+
+
+# ---------------------------------------------------------------- roots
+
+
+def _newton(f, x0):
+    """Root of f: R^n → R^n from x0 by Newton's method, until the step is below 64 ulp of
+    the root or after ``_NEWTON_STEPS`` steps; converged lanes are frozen, so a batched call
+    equals the vmapped one. Gradients by the implicit function theorem."""
+    eps = jnp.finfo(x0.dtype).eps
+
+    def newton(g, x):
+        def active(x, step):
+            return step > 64 * eps * jnp.maximum(jnp.max(jnp.abs(x)), 1.0)
+
+        def body(state):
+            x, step, it = state
+            new = x - jnp.linalg.solve(jax.jacfwd(g)(x), g(x))
+            go = active(x, step)
+            return jnp.where(go, new, x), jnp.where(go, jnp.max(jnp.abs(new - x)), step), it + 1
+
+        def cond(state):
+            x, step, it = state
+            return active(x, step) & (it < _NEWTON_STEPS)
+
+        return lax.while_loop(cond, body, (x, jnp.asarray(jnp.inf, x.dtype), 0))[0]
+
+    def tangent_solve(g, y):
+        return jnp.linalg.solve(jax.jacfwd(g)(y), y)
+
+    return lax.custom_root(f, x0, newton, tangent_solve)
+
+
+def _gas_residual(z, alpha, P):
+    a = _coefficients(z[1:], z.dtype)
+    return _hss_moments(_gas_pair(alpha, z[0], _hss_degree(a, a, P)), a, a, P)
+
+
+def _tracer_residual(z, p: Params, delta0_star, a, P0):
+    gamma0 = jnp.exp(z[0])  # log γ0 keeps the temperature positive during the iteration
+    b = _coefficients(z[1:], z.dtype)
+    pair = _tracer_pair(p, gamma0, delta0_star, _hss_degree(b, a, P0))
+    return _hss_moments(pair, b, a, P0)
+
+
+# ---------------------------------------------------------------- the solution
+
+
+def _order(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1 (a Sonine order), got {value!r}")
+    return int(value)
+
+
+def _static(**kw):
+    return field(metadata=dict(static=True), **kw)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Solution:
+    """The converged theory at one parameter point (a pytree: batched under ``vmap``).
+
+    ==============  ==========================================================
+    delta_star      Δ*, from the order-P gas equations (no longer Eq. 1.17)
+    a               (a2, …, aP), the gas's Sonine coefficients; a2 is the kurtosis
+    gamma0          γ0 = T0/T, from the order-P0 tracer equations
+    b               (b2, …, bP0), the tracer's Sonine coefficients
+    D0              D0* = γ0 β_0 at order K (the paper's reduction, Eq. 4.4)
+    beta            the K Sonine coefficients of B0, normalized so that β_0 = D0*/γ0
+    delta_star_1    Δ* of Eq. (1.17), γ0 of Eq. (2.6.2), D0* of Eq. (4.4):
+    gamma0_1        the first-Sonine (paper's) values beside the converged ones
+    D0_1
+    gamma0_lower    γ0 and D0* one order lower in every series (P − 1, P0 − 1, K − 1,
+    D0_lower        none below 1): the last step of the approach in the order
+    residual        the largest |equation| left by Newton's method
+    converged       residual at rounding level and every value finite
+    settled         the truncation has converged: γ0 and D0* moved by less than
+                    ``SETTLED`` (1%) from the lower orders
+    P, P0, K        the orders (static)
+    ==============  ==========================================================
+    """
+
+    delta_star: jax.Array
+    a: jax.Array
+    gamma0: jax.Array
+    b: jax.Array
+    D0: jax.Array
+    beta: jax.Array
+    delta_star_1: jax.Array
+    gamma0_1: jax.Array
+    D0_1: jax.Array
+    gamma0_lower: jax.Array
+    D0_lower: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    settled: jax.Array
+    P: int = _static()
+    P0: int = _static()
+    K: int = _static()
+
+    @property
+    def flags(self) -> list[str]:
+        """Why a (scalar) solution is not to be trusted; empty when it is."""
+        out = []
+        if not bool(self.converged):
+            out.append(f"Newton did not converge (residual {float(self.residual):.2g})")
+        if not bool(self.settled):
+            moved = max(abs(float(self.D0 / self.D0_lower) - 1),
+                        abs(float(self.gamma0 / self.gamma0_lower) - 1))  # fmt: skip
+            out.append(
+                f"not converged in the order: D0* or gamma0 moved by {moved:.1%} from one "
+                "order lower; raise the order"
+            )
+        return out
+
+
+@checked
+def solve(p: Params, P: int = 4, P0: int | None = None, K: int | None = None) -> Solution:
+    """Δ*, a2..aP, γ0, b2..bP0 and D0* of the homogeneous Enskog equation at Sonine orders
+    P (gas), P0 (tracer) and K (diffusion); P0 and K default to P.
+
+    >>> s = solve(Params(alpha=0.8, mass_ratio=2.0, lam=2.0), P=2)
+    >>> s.a.shape, s.b.shape, s.beta.shape
+    ((1,), (1,), (2,))
+
+    ``P = P0 = K = 1`` is the paper's theory. Each set of equations is solved by Newton's
+    method from the first-Sonine values; ``converged`` and ``settled`` flag a result not
+    to be trusted (``Solution.flags`` says why); orders whose integrands exceed
+    ``MAX_DEGREE`` raise ``ValueError``. One point: ``jax.vmap`` maps it over a batched
+    ``Params`` (the orders are static). A lane needs ~1 MB of temporaries at order 4, so map
+    grids of more than ~10³ points in chunks, ``jax.lax.map(f, batch, batch_size=1000)``:
+    one ``vmap`` over 10⁴ points runs >20× slower on a 24 GB machine.
+    """
+    P = _order("P", P)
+    P0 = _order("P0", P if P0 is None else P0)
+    K = _order("K", P if K is None else K)
+    ds1, g1 = gas.delta_star(p.alpha), tracer.gamma0(p)
+    z_gas, z_tr, beta, residual = _solve_orders(p, ds1, g1, P, P0, K)
+    if max(P, P0, K) > 1:
+        _, z_low, beta_low, _ = _solve_orders(
+            p, ds1, g1, max(P - 1, 1), max(P0 - 1, 1), max(K - 1, 1)
+        )
+    else:
+        z_low, beta_low = z_tr, beta
+    gamma0, gamma0_lower = jnp.exp(z_tr[0]), jnp.exp(z_low[0])
+    D0, D0_lower = gamma0 * beta[0], gamma0_lower * beta_low[0]
+    finite = jnp.all(jnp.isfinite(jnp.concatenate([z_gas, z_tr, beta])))
+    tol = jnp.finfo(residual.dtype).eps ** 0.6
+    moved = jnp.maximum(jnp.abs(D0 / D0_lower - 1), jnp.abs(gamma0 / gamma0_lower - 1))
+    return Solution(
+        delta_star=z_gas[0],
+        a=z_gas[1:],
+        gamma0=gamma0,
+        b=z_tr[1:],
+        D0=D0,
+        beta=beta,
+        delta_star_1=ds1,
+        gamma0_1=g1,
+        D0_1=transport.D0(p, g1),
+        gamma0_lower=gamma0_lower,
+        D0_lower=D0_lower,
+        residual=residual,
+        converged=finite & (residual < tol),
+        settled=moved < SETTLED,
+        P=P,
+        P0=P0,
+        K=K,
+    )
+
+
+def _solve_orders(p: Params, ds1, g1, P, P0, K):
+    """Gas HSS (Δ*, a), tracer HSS (log γ0, b), the K Sonine coefficients β of D0 and the
+    largest residual, at orders P, P0, K, by Newton's method from the first-Sonine Δ*, γ0."""
+    dtype = jnp.result_type(ds1, g1)
+    zeros = functools.partial(jnp.zeros, dtype=dtype)
+    z_gas = _newton(
+        lambda z: _gas_residual(z, p.alpha, P), jnp.concatenate([ds1[None], zeros(P - 1)])
+    )
+    a, d0 = z_gas[1:], p.lam * z_gas[0]  # Δ0* = λΔ* with the order-P Δ*
+    g_coef = _coefficients(a, dtype)
+    z_tr = _newton(
+        lambda z: _tracer_residual(z, p, d0, g_coef, P0),
+        jnp.concatenate([jnp.log(g1)[None], zeros(P0 - 1)]),
+    )
+    matrix = diffusion_matrix(p, jnp.exp(z_tr[0]), a, K, d0)
+    beta = jnp.linalg.solve(matrix, _diffusion_source(z_tr[1:], K, dtype))
+    residual = jnp.maximum(
+        jnp.max(jnp.abs(_gas_residual(z_gas, p.alpha, P))),
+        jnp.max(jnp.abs(_tracer_residual(z_tr, p, d0, g_coef, P0))),
+    )
+    return z_gas, z_tr, beta, residual
