@@ -9,7 +9,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 
 import importlib
 
-from . import checks, collisions, dsmc, gas, md, segregation, sonine, tracer, transport
+from . import checks, collisions, dsmc, gas, md, msd, segregation, sonine, tracer, transport
 from ._roots import bracketed_root
 from .checks import PHI_MAX, RATIO_MAX
 from .gas import (
@@ -119,6 +119,7 @@ __all__ = [
     "inverse",
     "KEYS",
     "md",
+    "msd",
     "mu0_excess",
     "nu_D",
     "Params",

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import gas
 from ._io import atomic
 from .params import FIELDS
 
@@ -123,6 +124,12 @@ def msd_record(msd, k, r, grid: LagGrid):
     msd_sum = msd_sum.at[row].add(d2, mode="drop")  # rows: lags (no transpose)
     msd_count = msd_count.at[row].add(jnp.ones_like(row, msd_count.dtype), mode="drop")
     return origin_r, origin_step, msd_sum, msd_count
+
+
+def mean_free_time(phi):
+    """τ = 1/ν_c, ν_c = √(2π) χ n σ v0 (the Enskog collision frequency of a gas disk), in the
+    simulations' units σ = m = 1 and v0 = √(2T/m) = 1 (the predicted HSS temperature T = 1/2)."""
+    return 1.0 / (math.sqrt(2.0 * math.pi) * gas.chi(phi) * gas.reduced_density(phi))
 
 
 def temperature(v2, mass=1.0):

@@ -125,7 +125,7 @@ def _figures(args):
         raise ValueError(f"--out {args.out!r} is a file, not a folder")
     os.makedirs(args.out, exist_ok=True)
     check_writable(os.path.join(args.out, "fig1.png"), "--out")
-    make_figures(args.only, out=args.out, dsmc=args.dsmc, md=args.md)
+    make_figures(args.only, out=args.out, dsmc=args.dsmc, md=args.md, md_long=args.md_long)
 
 
 def _report(args):
@@ -433,9 +433,9 @@ def build_parser():
     coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")
     coef.set_defaults(run=_coefficients)
 
-    from .figures import DSMC_FIGURES, FIGURES, MD_FIGURES
+    from .figures import DSMC_FIGURES, FIGURES, MD_FIGURES, MD_LONG_FIGURES
 
-    labels = list(dict.fromkeys([*FIGURES, *DSMC_FIGURES, *MD_FIGURES]))
+    labels = list(dict.fromkeys([*FIGURES, *DSMC_FIGURES, *MD_FIGURES, *MD_LONG_FIGURES]))
     figs = sub.add_parser("figures", help="regenerate the paper's figures (PNG + CSV)")
     figs.add_argument(
         "--only",
@@ -446,6 +446,12 @@ def build_parser():
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
     figs.add_argument("--md", action="store_true", help="also the MD figures (~8 minutes)")
+    figs.add_argument(
+        "--md-long",
+        action="store_true",
+        help="also the MD figures at the paper's set-up: fig.MSD (N = 4000, one tracer, 64 "
+        "replicas, lags to 300 τ; ~6 minutes)",
+    )
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)
 

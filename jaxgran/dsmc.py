@@ -62,6 +62,7 @@ from ._simulation import (
     lockstep,
     log_lags,
     longest_lag,
+    mean_free_time,
     msd_empty,
     msd_record,
     results,
@@ -226,7 +227,7 @@ def model(p: Params, config: Config) -> Model:
     n = gas.reduced_density(p.phi)  # n sigma^2, Eq. (1.14)
     ds = gas.delta_star(p.alpha)
     chi = gas.chi(p.phi)
-    tau = 1.0 / (SQRT_2PI * chi * n)  # v0 = 1
+    tau = mean_free_time(p.phi)
     dt = tau / config.steps_per_collision
     chi0 = tracer.chi0(p.phi, p.size_ratio)
     return Model(

@@ -21,7 +21,7 @@ from .phase import phase_diagram, plot_phase_diagram
 from .report import read_row
 from .theory import coefficients
 
-__all__ = ["DSMC_FIGURES", "FIGURES", "MD_FIGURES", "make_figures"]
+__all__ = ["DSMC_FIGURES", "FIGURES", "MD_FIGURES", "MD_LONG_FIGURES", "make_figures"]
 
 ALPHAS = np.linspace(0.1, 1.0, 91)  # common alpha = alpha0; the last point is elastic
 PANELS = "abc"
@@ -291,17 +291,19 @@ FIGURES = {
 }
 
 
-def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False):
+def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False, md_long=False):
     """Regenerate the figures ``labels`` into ``out`` and return the labels. Default: every
-    theory figure, plus the simulation figures of :data:`DSMC_FIGURES` if ``dsmc`` and of
-    :data:`MD_FIGURES` if ``md``. fig.simcaseI/II hold the points of every method asked for,
-    and keep those of the other method from an earlier run (read back from their CSV), so
-    ``--md`` adds MD points to the DSMC figure; a label named alone runs DSMC unless ``md``."""
+    theory figure, plus the simulation figures of :data:`DSMC_FIGURES` if ``dsmc``, of
+    :data:`MD_FIGURES` if ``md`` and of :data:`MD_LONG_FIGURES` if ``md_long``.
+    fig.simcaseI/II hold the points of every method asked for, and keep those of the other
+    method from an earlier run (read back from their CSV), so ``--md`` adds MD points to the
+    DSMC figure; a label named alone runs DSMC unless ``md``."""
     methods = tuple(m for m, on in (("DSMC", dsmc), ("MD", md)) if on) or ("DSMC",)
-    registry = {**FIGURES, **DSMC_FIGURES, **MD_FIGURES}
+    registry = {**FIGURES, **DSMC_FIGURES, **MD_FIGURES, **MD_LONG_FIGURES}
     if labels is None:
         labels = list(FIGURES) + (list(DSMC_FIGURES) if dsmc else [])
         labels += [lab for lab in MD_FIGURES if md and lab not in labels]
+        labels += list(MD_LONG_FIGURES) if md_long else []
     labels = list(labels)
     unknown = [lab for lab in labels if lab not in registry]
     if unknown:
@@ -628,60 +630,75 @@ def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
 
 
 def _msd_figure(out, label, method, title, transient, **run_kw):
-    """Tracer MSD at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8 (log–log): the ballistic
-    line ⟨v0²⟩t² (dotted), the final diffusive line 4Dt (dashed, from the fitted D0*) and,
-    if ``transient``, the line 4D_transient t fitted on 2τ ≤ t ≤ 10τ (dash-dotted), drawn
-    where it differs from the final slope (fitted on the same long-time window as D0*) by more
-    than 5% and more than twice the combined standard error over tracer groups and replicas."""
+    """Tracer MSD at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8. Left (log–log): the MSD,
+    the ballistic line ⟨v0²⟩t² (dotted) and the final diffusive line 4Dt (dashed, from the
+    fitted D0*). Right: the local slope D(t) = (1/4) d⟨Δr²⟩/dt over the final D, with its
+    standard-error band over tracer groups × replicas (:func:`jaxgran.msd.local_slope`). If
+    ``transient``, the two-regime test of :func:`jaxgran.msd.two_regimes` (D on 2τ–10τ against
+    the final window of the D0* fit, distinct beyond 3σ) goes into the CSV and the legend."""
+    from . import msd as regimes
+    from ._simulation import mean_free_time
+    from .gas import solid_fraction
+
     n_sigma2, alphas = 0.4, (0.2, 0.5, 0.8)
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in alphas]
     res = _simulate(method, points, n_sigma2, **run_kw)
-    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    tau = mean_free_time(solid_fraction(n_sigma2))
+    fig, (ax, bx) = _panels(2, width=5.0, height=4.0)
     rows = []
     for a, r, color in zip(alphas, res, ("tab:red", "tab:green", "tab:blue")):
-        t, msd = r["lags"], r["msd"]
-        tau = t[0] * (10 if method == "MD" else 50)  # first lag: 1 sample (MD) or step (DSMC)
-        ax.loglog(t, msd, "-", color=color, label=f"$\\alpha={a:g}$")
+        t, msd, groups = r["lags"], r["msd"], r["msd_groups"]
         v2 = 2 * r["T"] * r["gamma0"]  # <v0^2> = 2 T0/m0 (d = 2, m0 = m = 1)
-        ballistic = t < 2 * tau
-        ax.loglog(t[ballistic], v2 * t[ballistic] ** 2, ":", color=color, lw=1)
         D = r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))  # back from D0* to D_tracer
-        late = t > 5 * tau
+        test = dict(D_transient=float("nan"), D_transient_err=float("nan"), z=float("nan"),
+                    D_final_err=r["D0_err"] / r["D0"] * D, distinct=False)  # fmt: skip
+        if transient and ((t >= 2 * tau) & (t <= 10 * tau)).sum() >= 3:
+            test = regimes.two_regimes(t, groups, (2 * tau, 10 * tau), (0.2 * t.max(), t.max()))
+        text = f"$\\alpha={a:g}$" + (f", $z={test['z']:+.1f}$" if transient else "")
+        ax.loglog(t, msd, "-", color=color, label=text)
+        ballistic, late = t < 2 * tau, t > 5 * tau
+        ax.loglog(t[ballistic], v2 * t[ballistic] ** 2, ":", color=color, lw=1)
         ax.loglog(t[late], 4 * D * t[late], "--", color=color, lw=1)
-        D_tr = D_tr_err = D_err = float("nan")
-        window = (t >= 2 * tau) & (t <= 10 * tau)
-        final = t >= 0.2 * t.max()  # the window of the D0* fit
-        if transient and window.sum() >= 3:
-            groups = r["msd_groups"]  # per tracer group and replica: the spread gives errors
-            fits = {
-                "transient": np.polyfit(t[window], groups[:, window].T, 1)[0] / 4,
-                "final": np.polyfit(t[final], groups[:, final].T, 1)[0] / 4,
-            }
-            se = {k: np.std(v, ddof=1) / np.sqrt(v.size) for k, v in fits.items()}
-            D_tr, D_tr_err, D_err = float(np.mean(fits["transient"])), se["transient"], se["final"]
-            if abs(D_tr - D) > max(0.05 * D, 2 * math.hypot(D_tr_err, D_err)):
-                mid = (t > tau) & (t < 30 * tau)
-                ax.loglog(t[mid], 4 * D_tr * t[mid], "-.", color=color, lw=1)
+        mid, slope, err = regimes.local_slope(t, groups)
+        bx.semilogx(mid / tau, slope / D, "-", color=color, label=f"$\\alpha={a:g}$")
+        bx.fill_between(mid / tau, (slope - err) / D, (slope + err) / D, color=color, alpha=0.25)
+        local = dict(zip(mid, zip(slope, err)))
         rows += [
             dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, msd=mi,
-                 ballistic=v2 * ti**2, diffusive=4 * D * ti, D_final=D, D_final_err=D_err,
-                 D_transient=D_tr, D_transient_err=D_tr_err)
+                 ballistic=v2 * ti**2, diffusive=4 * D * ti, D_final=D,
+                 D_final_err=test["D_final_err"], D_transient=test["D_transient"],
+                 D_transient_err=test["D_transient_err"], z=test["z"],
+                 two_regimes=test["distinct"])
             for ti, mi in zip(t, msd)
+        ] + [
+            dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, D_local=s, D_local_err=e)
+            for ti, (s, e) in local.items()
         ]  # fmt: skip
     ax.set_xlabel(r"$t$ (units $\sigma\sqrt{m/2T}$)")
     ax.set_ylabel("MSD")
     ax.set_title(title, fontsize=10)
-    text = "dotted: ballistic $t^2$; dashed: diffusive $4Dt$"
-    ax.text(0.02, 0.02, text + ("; dash-dot: transient" if transient else ""),
+    ax.text(0.02, 0.02, "dotted: ballistic $t^2$; dashed: diffusive $4Dt$",
             transform=ax.transAxes, fontsize=8)  # fmt: skip
     ax.legend(fontsize=8)
-    return _save(fig, rows, label, out)
+    bx.axhline(1.0, color="k", lw=0.8, ls=":")
+    if transient:
+        bx.axvspan(2, 10, color="0.9", zorder=0, label="transient window")
+    bx.set_xlabel(r"$t/\tau$")
+    bx.set_ylabel(r"local slope $D(t)/D$ (final)")
+    bx.set_ylim(0.0, 1.6)
+    bx.legend(fontsize=8)
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    return _save(fig, [{c: r.get(c, "") for c in columns} for r in rows], label, out)
+
+
+MSD_RUN = dict(particles=4000, tracers=1, replicas=64, collision_times=1200.0, equilibration=20.0)
+"""The paper's set-up for fig.MSD: N = 4000 with one tracer per system, lags up to 300 τ."""
 
 
 def fig_msd(out="figures", **run_kw):
-    """Fig. MSD (MD): ballistic, then at high density and low α a transient diffusive regime,
-    then the final one."""
-    kw = {"collision_times": 300.0, "replicas": 64, **run_kw}
+    """Fig. MSD (MD, the paper's set-up :data:`MSD_RUN`): ballistic, then at high density and
+    low α (the paper) a transient diffusive regime, then the final one."""
+    kw = {**MSD_RUN, **run_kw}
     title = r"MD, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
     return _msd_figure(out, "fig.MSD", "MD", title, True, **kw)
 
@@ -747,8 +764,8 @@ DSMC_FIGURES = {
     "fig.distributions": fig_distributions,
 }
 MD_FIGURES = {
-    "fig.MSD": fig_msd,
     "fig.simcaseI": fig_simcaseI,
     "fig.simcaseII": fig_simcaseII,
     "fig.simcaseIII": fig_simcaseIII,
 }
+MD_LONG_FIGURES = {"fig.MSD": fig_msd}  # the paper's set-up: more than ~5 minutes each

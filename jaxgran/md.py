@@ -61,6 +61,7 @@ from ._simulation import (
     lockstep,
     log_lags,
     longest_lag,
+    mean_free_time,
     msd_empty,
     msd_record,
     results,
@@ -251,7 +252,7 @@ def model(p: Params, config: Config) -> Model:
     p = p.resolved()
     n = jnp.asarray(gas.reduced_density(p.phi), float)  # n sigma^2, Eq. (1.14)
     box = jnp.sqrt(config.particles / n)
-    tau = 1.0 / (SQRT_2PI * gas.chi(p.phi) * n)  # mean free time, v0 = 1
+    tau = mean_free_time(p.phi)
     ds = gas.delta_star(p.alpha)
     w = jnp.asarray(p.size_ratio, float)
     return Model(

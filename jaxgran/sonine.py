@@ -25,8 +25,11 @@ changes only the first component of c1, c1' = c1 − q ê1 with q = M(1+α0) x1/
 and the second components (c1₂, c2₂) are independent Gaussians. What remains is a
 polynomial in (x1, y1, c1₂², c2₂²) integrated
 
-- in x1 ∈ (0, ∞) with weight 2x1 e^{−x1²}: u = x1², the even part in x1 on Gauss–Laguerre
-  nodes, the odd part on generalized Gauss–Laguerre (u^{1/2} e^{−u}) nodes;
+- in x1 ∈ (0, ∞) with weight 2x1 e^{−x1²} (the Θ(σ̂·g)(σ̂·g) of the kernel): the Gauss rule
+  of that weight (:func:`_half_line_rule`). It integrates exactly what the split of the
+  polynomial into even and odd parts in x1 does, with u = x1² on Gauss–Laguerre and
+  generalized Gauss–Laguerre (u^{1/2} e^{−u}) nodes (:func:`_split_rule`, the tests'
+  cross-check), with half the nodes;
 - in y1 on Gauss–Hermite nodes, and in c1₂², c2₂² on Gauss–Laguerre (u^{−1/2} e^{−u}) nodes,
 
 each rule sized from the degree of its integrand, so every moment is exact (to rounding)

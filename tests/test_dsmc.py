@@ -354,4 +354,6 @@ def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):
     np.testing.assert_allclose([r.theory_D0_sonine, r.theory_gamma0_sonine, r.theory_a2_sonine],
                                [s.D0, s.gamma0, s.a[0]], rtol=1e-10)  # fmt: skip
     msd = pd.read_csv(tmp_path / "fig.MSD_dsmc.csv")
-    assert set(msd.alpha) == {0.2, 0.5, 0.8} and (msd.msd > 0).all()
+    curve = msd[msd.msd.notna()]  # the other rows: the local slope
+    assert set(msd.alpha) == {0.2, 0.5, 0.8} and (curve.msd > 0).all()
+    assert (msd.D_local.notna() == msd.msd.isna()).all()

@@ -335,4 +335,6 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     three = pd.read_csv(tmp_path / "fig.simcaseIII.csv")
     assert list(three.n_sigma2) == [0.1, 0.2] and (three.alpha == 0.4).all()
     msd = pd.read_csv(tmp_path / "fig.MSD.csv")
-    assert sorted(msd.alpha.unique()) == [0.2, 0.5, 0.8] and (msd.msd > 0).all()
+    curve, local = msd[msd.msd.notna()], msd[msd.D_local.notna()]
+    assert sorted(msd.alpha.unique()) == [0.2, 0.5, 0.8] and (curve.msd > 0).all()
+    assert len(local) == len(curve) - 3 * 4  # the local slope: 5-lag windows, per alpha

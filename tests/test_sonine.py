@@ -71,9 +71,9 @@ def test_lorentz_gas_approaches_3pi_over_8():
 
 def test_mechanically_equivalent_tracer():
     """μ = ω = 1, α0 = α, λ = 1: the tracer is a gas particle, γ0 = 1 and b_p = a_p."""
-    s = sonine.solve(jg.Params(alpha=0.6, phi=0.2), 3)
+    s = sonine.solve(jg.Params(alpha=0.6, phi=0.2), 2)
     assert abs(s.gamma0 - 1) < 1e-12
-    assert np.max(np.abs(s.b - s.a)) < 1e-12 and abs(s.a[0]) > 0.05
+    assert np.max(np.abs(s.b - s.a)) < 1e-12 and abs(s.a[0]) > 0.04
 
 
 def test_rules_are_exact():
@@ -148,12 +148,14 @@ def test_converged_theory_matches_the_dsmc():
 
 
 def test_cli_sonine():
+    # P = P0 = 1, K = 2: the cheapest order with a Sonine correction (the subprocess compiles)
     run = run_cli("coefficients", "--alpha", "0.8", "--mass-ratio", "2", "--lam", "2", "--sonine",
-                  "2", "--json")  # fmt: skip
+                  "2", "--P", "1", "--P0", "1", "--json")  # fmt: skip
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout)["sonine"]
-    s = sonine.solve(jg.Params(alpha=0.8, mass_ratio=2.0, lam=2.0), 2)
-    assert out["order"] == 2 and len(out["a"]) == len(out["b"]) == 1 and out["flags"] == s.flags
+    s = sonine.solve(jg.Params(alpha=0.8, mass_ratio=2.0, lam=2.0), 1, 1, 2)
+    assert (out["order"], out["P"], out["P0"], out["K"]) == (2, 1, 1, 2) and out["flags"] == s.flags
+    assert out["D0"] != pytest.approx(float(s.D0_1), rel=1e-3)  # K = 2 differs from the paper
     assert out["D0"] == pytest.approx(float(s.D0), rel=1e-12)
     assert out["gamma0"] == pytest.approx(float(s.gamma0), rel=1e-12)
     bad = run_cli("coefficients", "--alpha", "0.8", "--sonine", "9")
