@@ -252,7 +252,7 @@ def model(p: Params, config: Config) -> Model:
     p = p.resolved()
     n = jnp.asarray(gas.reduced_density(p.phi), float)  # n sigma^2, Eq. (1.14)
     box = jnp.sqrt(config.particles / n)
-    tau = mean_free_time(p.phi)
+    tau = jnp.asarray(mean_free_time(p.phi), n.dtype)  # an array leaf, as the engines expect
     ds = gas.delta_star(p.alpha)
     w = jnp.asarray(p.size_ratio, float)
     return Model(
