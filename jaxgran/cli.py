@@ -63,8 +63,8 @@ def _coefficients(args):
         symbol, text = DESCRIPTIONS[key]
         print(f"  {key:<12}{symbol:<13}{value:>+22.15e}   {text}")
     if converged is not None:
-        print(f"converged Sonine theory, P={args.P or args.sonine} P0={args.P0 or args.sonine} "
-              f"K={args.sonine} (jaxgran.sonine):")  # fmt: skip
+        print(f"converged Sonine theory, P={converged['P']} P0={converged['P0']} "
+              f"K={converged['K']} (jaxgran.sonine):")  # fmt: skip
         for key in ("delta_star", "gamma0", "D0"):
             print(f"  {key:<12}{converged[key]:>+22.15e}")
         for key in ("a", "b"):

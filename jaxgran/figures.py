@@ -552,7 +552,6 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
     """Fig. simcaseII: D0*(ω) for μ = ω², α = α0 = 0.8, λ = 2, nσ² = 0.1: theory line, MD
     (open circles) and DSMC (filled circles)."""
     from .gas import solid_fraction
-    from .transport import D0
 
     label, n_sigma2, alpha, lam = "fig.simcaseII", 0.1, 0.8, 2.0
     points = [
@@ -565,19 +564,21 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
         res = _simulate(method, points, n_sigma2, **{**kw, **run_kw})
         rows += _point_rows(label, method, n_sigma2, points, res)
     w_line = np.linspace(SIMCASE_II_OMEGAS[0], SIMCASE_II_OMEGAS[-1], 101)
-    line = jax.vmap(
-        lambda w: D0(
-            Params(
-                alpha=alpha, lam=lam, size_ratio=w, mass_ratio=w**2, phi=solid_fraction(n_sigma2)
-            )
-        )
-    )(jnp.asarray(w_line))
-    fig, (ax,) = _panels(1, width=5.5, height=4.2)
-    ax.plot(w_line, np.asarray(line), "k-", label="theory (first Sonine)")
     converged = _converged(
-        [dict(alpha=alpha, alpha0=alpha, lam=lam, size_ratio=w, mass_ratio=w**2,
-              phi=solid_fraction(n_sigma2)) for w in w_line]
-    )  # fmt: skip
+        [
+            dict(
+                alpha=alpha,
+                alpha0=alpha,
+                lam=lam,
+                size_ratio=w,
+                mass_ratio=w**2,
+                phi=solid_fraction(n_sigma2),
+            )
+            for w in w_line
+        ]
+    )  # its D0_1 is the first-Sonine line (Eq. 4.4)
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    ax.plot(w_line, converged.D0_1, "k-", label="theory (first Sonine)")
     ax.plot(w_line, converged.D0, "k--", label=f"converged theory ($P=P_0=K={SONINE_ORDER}$)")
     _draw_points(ax, rows, "size_ratio", "D0", "D0_err", "k", lambda m, n: m)
     ax.set_xlabel(r"$\omega=\sigma_0/\sigma$ ($\mu=\omega^2$)")
@@ -662,7 +663,6 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
         mid, slope, err = regimes.local_slope(t, groups)
         bx.semilogx(mid / tau, slope / D, "-", color=color, label=f"$\\alpha={a:g}$")
         bx.fill_between(mid / tau, (slope - err) / D, (slope + err) / D, color=color, alpha=0.25)
-        local = dict(zip(mid, zip(slope, err)))
         rows += [
             dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, msd=mi,
                  ballistic=v2 * ti**2, diffusive=4 * D * ti, D_final=D,
@@ -672,7 +672,7 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
             for ti, mi in zip(t, msd)
         ] + [
             dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, D_local=s, D_local_err=e)
-            for ti, (s, e) in local.items()
+            for ti, s, e in zip(mid, slope, err)
         ]  # fmt: skip
     ax.set_xlabel(r"$t$ (units $\sigma\sqrt{m/2T}$)")
     ax.set_ylabel("MSD")
