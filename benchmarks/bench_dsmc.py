@@ -1,12 +1,15 @@
 """Benchmark: DSMC collisions per second (gas–gas plus tracer–gas), N = 4000, 400 tracers.
 
-jaxgran's vectorized DSMC (1, 8 and 64 replicas in one compiled call) against a sequential
-reference of the same algorithm (no-time-counter candidate counts at the majorant, speed
-bounds tracked and recomputed once per mean free time, exact σ̂ sampling, collisions applied
-one by one) compiled with numba, in the same run. Each configuration runs in its own
-subprocess so that its peak memory (max RSS) is its own. Compilation is excluded from the
-rates (warm-up chunks run first); each rate is the median of ``--repeats`` timed calls. The
-largest ensemble also runs sharded over one XLA host device per core (as the CLI does).
+jaxgran's two DSMC engines against a sequential reference of the same algorithm
+(no-time-counter candidate counts at the majorant, speed bounds tracked and recomputed once per
+mean free time, exact σ̂ sampling, collisions applied one by one, tracer flight; no MSD or other
+observables) compiled with numba, in the same run: the numba engine (1 and 64 replicas, the
+replicas in parallel threads, through the chunk function the driver uses, observables
+included) and the JAX engine (1, 8 and 64 replicas in one compiled call). Each configuration
+runs in its own subprocess so that its peak memory (max RSS) is its own. Compilation is
+excluded from the rates (warm-up chunks run first); each rate is the median of ``--repeats``
+timed calls. The JAX engine's largest ensemble also runs sharded over one XLA host device per
+core (as the CLI does).
 
 Two bounds, timed the same way for the largest ensemble on all cores, measure what the
 per-step work of this algorithm costs when written with XLA's vectorized gathers and scatters
@@ -78,17 +81,27 @@ def _median(runs):
     return dict(collisions=n, wall_s=wall, rates=[c / w for w, c in runs])
 
 
+def _collisions(s):
+    return int(np.sum(s.tally.collisions_gg) + np.sum(s.tally.collisions_tg))
+
+
 def jax_worker(replicas, steps, repeats):
-    from jaxgran import dsmc
+    from jaxgran.sim.dsmc import jax_engine
 
     state, cfg = _states(replicas)
-    state, out = _timed(
-        lambda s: dsmc._advance_jit(s, cfg, steps),
-        state,
-        lambda s: int(np.sum(s.collisions_gg) + np.sum(s.collisions_tg)),
-        repeats,
-    )
-    return dict(out, steps=steps, violations=int(np.sum(state.violations)))
+    advance = jax_engine.chunked(cfg)
+    state, out = _timed(lambda s: advance(s, steps), state, _collisions, repeats)
+    return dict(out, steps=steps, violations=int(np.sum(state.tally.violations)))
+
+
+def engine_worker(replicas, steps, repeats):
+    """The numba engine as ``dsmc.run`` drives it: host arrays, two sets in turn."""
+    from jaxgran.sim.dsmc import numba_engine
+
+    state, cfg = _states(replicas)
+    advance = numba_engine.chunked(cfg)
+    state, out = _timed(lambda s: advance(s, steps), state, _collisions, repeats)
+    return dict(out, steps=steps, violations=int(np.sum(state.tally.violations)))
 
 
 def bound_worker(kind, replicas, steps, repeats):
@@ -98,8 +111,8 @@ def bound_worker(kind, replicas, steps, repeats):
     import jax
     import jax.numpy as jnp
 
-    from jaxgran import dsmc
-    from jaxgran._simulation import COMPILER_OPTIONS, lockstep
+    from jaxgran.sim.driver import COMPILER_OPTIONS, lockstep
+    from jaxgran.sim.dsmc import jax_engine as dsmc
 
     state, cfg = _states(replicas)
     Kg, Kt = cfg.width_gg, cfg.width_tg
@@ -118,13 +131,16 @@ def bound_worker(kind, replicas, steps, repeats):
             return (V, c[1] + jnp.sum(seen[0], dtype=jnp.int32)), None
 
         key, sub = jax.random.split(s.key)
-        (V, n), _ = jax.lax.scan(body, (s.vel, s.collisions_gg), jax.random.split(sub, steps))
-        return dataclasses.replace(s, vel=V, key=key, collisions_gg=n)
+        carry = (s.vel, s.tally.collisions_gg)
+        (V, n), _ = jax.lax.scan(body, carry, jax.random.split(sub, steps))
+        particles = dataclasses.replace(s.particles, vel=V)
+        tally = dataclasses.replace(s.tally, collisions_gg=n)
+        return dataclasses.replace(s, particles=particles, key=key, tally=tally)
 
     advance = jax.jit(
         lambda s: lockstep(jax.vmap(replica), s, s.step.shape), compiler_options=COMPILER_OPTIONS
     )
-    _, out = _timed(advance, state, lambda s: int(np.sum(s.collisions_gg)), repeats)
+    _, out = _timed(advance, state, lambda s: int(np.sum(s.tally.collisions_gg)), repeats)
     return dict(out, steps=steps, violations=0)
 
 
@@ -217,6 +233,8 @@ def child(kind, replicas, steps, repeats):
         out = numba_worker(20 * steps, repeats)
     elif kind == "jax":
         out = jax_worker(replicas, steps, repeats)
+    elif kind == "engine":
+        out = engine_worker(replicas, 20 * steps, repeats)  # fast too: 20x more steps
     else:
         out = bound_worker(kind, replicas, steps, repeats)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -253,17 +271,23 @@ def main():
     print(f"numba sequential reference: {text}, peak RSS {ref['peak_rss_mb']:.0f} MB")
     cores = os.cpu_count() or 1
     big = max(args.replicas)
-    runs = [("jax", r, 1) for r in args.replicas] + [("jax", big, cores)] * (cores > 1)
+    runs = [("engine", 1, 1), ("engine", big, 1)]
+    runs += [("jax", r, 1) for r in args.replicas] + [("jax", big, cores)] * (cores > 1)
     runs += [("floor", big, cores), ("ordered", big, cores)]
-    names = {"jax": "jaxgran", "floor": "bound: floor", "ordered": "bound: floor + ordering"}
+    names = {"engine": "numba engine", "jax": "JAX engine", "floor": "JAX bound: floor",
+             "ordered": "JAX bound: floor + ordering"}  # fmt: skip
     for kind, r, devices in runs:
         out, rate, text = spawn(kind, r, devices)
         on = f" on {devices} host devices" if devices > 1 else ""
+        on = f" in {cores} threads" if kind == "engine" and r > 1 else on
         print(
             f"{names[kind]}, {r:>3} replica(s){on}: {text}, {rate / ref_rate:.2f}x numba, "
             f"peak RSS {out['peak_rss_mb']:.0f} MB, majorant violations {out['violations']}"
         )
-    print("aim: >= 1e7 collisions/s for the ensemble on this CPU, and ahead of numba")
+    print(
+        "aims: numba engine >= 1e7 collisions/s and >= 1.6x the reference with 64 replicas, "
+        ">= 0.9x with one; JAX engine no slower than before"
+    )
 
 
 if __name__ == "__main__":

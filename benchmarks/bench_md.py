@@ -34,10 +34,11 @@ def start(replicas, n_sigma2, samples, engine="jax"):
     from jaxgran import md
 
     p = jg.Params(alpha=ALPHA, lam=LAM, phi=jg.solid_fraction(n_sigma2))
-    cfg = md.make_config(p, particles=N, tracers=N0, max_lag=samples)
+    occupancy = float(os.environ.get("BENCH_OCCUPANCY", 1.0))
+    cfg = md.make_config(p, particles=N, tracers=N0, max_lag=samples, occupancy=occupancy)
     keys = jax.random.split(jax.random.PRNGKey(0), replicas)
     state = jax.jit(jax.vmap(lambda k: md.init(p, cfg, k)))(keys)
-    advance = md._numba_chunks(cfg) if engine == "numba" else md._jax_chunks(cfg)
+    advance = md.simulator(cfg, engine).advance  # the chunk function md.run drives
     for _ in range(2 if engine == "numba" else 1):  # numba: until its two host buffers exist
         state = advance(state, samples)  # compile + warm up (and melt the lattice)
     jax.block_until_ready(state)
@@ -50,8 +51,9 @@ def worker(engine, replicas, n_sigma2, samples):
     state, cfg, advance = start(replicas, n_sigma2, samples, engine)
 
     def counts(s):
-        coll = sum(int(np.sum(x)) for x in (s.collisions_gg, s.collisions_tg, s.collisions_tt))
-        return coll, coll + int(np.sum(s.crossings)) + int(np.sum(s.stale))
+        t = s.tally
+        coll = sum(int(np.sum(x)) for x in (t.collisions_gg, t.collisions_tg, t.collisions_tt))
+        return coll, coll + int(np.sum(t.crossings)) + int(np.sum(t.stale))
 
     c0, e0 = counts(state)
     t0 = time.perf_counter()
@@ -59,7 +61,7 @@ def worker(engine, replicas, n_sigma2, samples):
     jax.block_until_ready(state)
     wall = time.perf_counter() - t0
     c1, e1 = counts(state)
-    overflow = int(np.sum(state.overflow))
+    overflow = int(np.sum(state.health.overflow))
     return dict(collisions=c1 - c0, events=e1 - e0, wall_s=wall, overflow=overflow)
 
 
@@ -183,9 +185,9 @@ def numba_worker(n_sigma2, samples):
                 cell[i], slot[i] = cn, free
                 predict(i, t, *arrays)
 
-    host = [np.array(x[0]) for x in (state.slots, state.members, state.cell, state.slot,
-            state.count, state.ev_time, state.ev_kind, state.ev_partner, state.ev_count,
-            state.block_min, state.block_arg)]  # fmt: skip
+    p, ev = state.particles, state.events
+    host = [np.array(x[0]) for x in (p.slots, p.members, p.cell, p.slot, p.count, ev.time,
+            ev.kind, ev.partner, ev.partner_count, ev.block_min, ev.block_arg)]  # fmt: skip
     warm = [x.copy() for x in host]
     run(*warm)  # compile (and a first pass over the same interval)
     t0 = time.perf_counter()

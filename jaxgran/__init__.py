@@ -9,7 +9,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 
 import importlib
 
-from . import checks, collisions, dsmc, gas, md, msd, segregation, sonine, tracer, transport
+from . import checks, collisions, gas, msd, segregation, sim, sonine, tracer, transport
 from ._roots import bracketed_root
 from .checks import PHI_MAX, RATIO_MAX
 from .gas import (
@@ -28,6 +28,7 @@ from .gas import (
 )
 from .params import FIELDS, Params
 from .segregation import segregation_sign, thermal_diffusion_factor
+from .sim import dsmc, md
 from .theory import DESCRIPTIONS, KEYS, Coefficients, coefficients
 from .tracer import (
     chi0,
@@ -119,6 +120,7 @@ __all__ = [
     "inverse",
     "KEYS",
     "md",
+    "sim",
     "msd",
     "mu0_excess",
     "nu_D",

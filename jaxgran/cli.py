@@ -143,10 +143,10 @@ def _phase_diagram(args):
     from matplotlib.figure import Figure
 
     from ._io import atomic
-    from ._simulation import check_memory
     from .checks import check
     from .figures import save_png
     from .phase import phase_diagram, plot_phase_diagram
+    from .sim.driver import check_memory
 
     for name in ("size_ratio", "mass_ratio"):
         check(name, np.asarray(getattr(args, name)[:2]))
@@ -217,8 +217,8 @@ def _option(dest):
 def _from_checkpoint(args, simulator):
     """Fill ``args`` from the checkpoint ``args.resume``; refuse an option given on the command
     line that disagrees with it (all but --collision-times, which may be extended)."""
-    from ._simulation import load_checkpoint
     from .gas import solid_fraction
+    from .sim.checkpoint import load as load_checkpoint
 
     saved = load_checkpoint(args.resume, simulator)
     header = saved.header
@@ -289,13 +289,13 @@ def _simulate(args, module, label, **options):
 
 
 def _dsmc(args):
-    from . import dsmc
+    from .sim import dsmc
 
-    _simulate(args, dsmc, "DSMC", kick=None, steps_per_collision=None)
+    _simulate(args, dsmc, "DSMC", kick=None, steps_per_collision=None, engine=None)
 
 
 def _md(args):
-    from . import md
+    from .sim import md
 
     _simulate(args, md, "MD", samples_per_collision=None, engine=None)
 
@@ -417,6 +417,16 @@ def _add_simulation(parser, tracers, density_required=False):
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _add_engine(parser, what, same):
+    parser.add_argument(
+        "--engine",
+        choices=("numba", "jax"),
+        default=None,
+        help=f"{what}: numba (compiled, replicas in parallel threads; the default on a CPU) or "
+        f"jax (vmap lockstep; the default on an accelerator); {same}",
+    )
+
+
 def build_parser():
     parser = _Parser(prog="jaxgran", description="Tracer diffusion in the Δ-model granular gas.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -481,6 +491,7 @@ def build_parser():
     ds.add_argument(
         "--kick", action="store_true", help="the tracer also kicks its partners (needs --tracers 1)"
     )
+    _add_engine(ds, "step loop", "the same step, different random numbers")
     ds.set_defaults(run=_dsmc)
 
     mdp = sub.add_parser("md", help="event-driven MD of Δ-model hard disks: MSD, D0, pressure")
@@ -491,13 +502,7 @@ def build_parser():
         default=10,
         help="MSD and temperature samples per mean free time (default 10)",
     )
-    mdp.add_argument(
-        "--engine",
-        choices=("numba", "jax"),
-        default="numba",
-        help="event loop: numba (default; replicas in parallel threads) or jax (vmap lockstep); "
-        "both process the same events",
-    )
+    _add_engine(mdp, "event loop", "both process the same events")
     mdp.set_defaults(run=_md)
 
     from .params import FIELDS

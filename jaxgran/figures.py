@@ -326,11 +326,39 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False
 
 
 # ------------------------------------------------------------------ simulation figures (Sec. 6)
-DSMC_RUN = dict(particles=4000, tracers=400, replicas=4, collision_times=200.0, equilibration=20.0)
-# MD: few tracers (they kick the gas, and at λ = 4 each of their collisions injects ~λ² times
-# the energy of a gas one), N = 2000: the figures take ~8 minutes of this 2-core CPU with the
-# numba engine.
-MD_RUN = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equilibration=20.0)
+# DSMC: 16 replicas of N = 4000 with 400 tracers, for error bars of ~1-2% on D0*
+_DSMC = dict(particles=4000, tracers=400, replicas=16, collision_times=200.0, equilibration=20.0)
+# MD: few tracers, because they kick the gas, and at λ = 4 each of their collisions injects ~λ²
+# times the energy of a gas one
+_MD = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equilibration=20.0)
+PROTOCOLS = {
+    ("fig.simcaseI", "DSMC"): _DSMC,
+    # λ = 0.5 tracers take energy out of the gas rather than in: N/50 of them do not disturb it
+    ("fig.simcaseI", "MD", "lam=0.5"): {**_MD, "tracers": 40},
+    ("fig.simcaseI", "MD", "lam=4"): _MD,
+    ("fig.simcaseII", "DSMC"): _DSMC,
+    ("fig.simcaseII", "MD"): {**_MD, "replicas": 64},
+    ("fig.simcaseIII", "MD", "inelastic"): {**_MD, "replicas": 64},
+    # the elastic reference: Δ = 0, its tracers are mechanically gas particles
+    ("fig.simcaseIII", "MD", "elastic"): {**_MD, "tracers": 200},
+    # the paper's set-up: N = 4000 with one tracer per system, lags up to 300 τ
+    ("fig.MSD", "MD"): dict(
+        particles=4000, tracers=1, replicas=64, collision_times=1200.0, equilibration=20.0
+    ),  # fmt: skip
+    ("fig.MSD_dsmc", "DSMC"): _DSMC,
+    ("fig.distributions", "DSMC"): {**_DSMC, "replicas": 32},
+}
+"""The run settings of every simulation figure, by (label, method[, series]): what
+:func:`jaxgran.sim.dsmc.run` or :func:`jaxgran.sim.md.run` is called with (keyword arguments
+given to a figure function override them)."""
+
+
+def protocol(label, method, series=None, **override) -> dict:
+    """The run settings of :data:`PROTOCOLS` for a figure's series, with ``override``."""
+    key = (label, method) if series is None else (label, method, series)
+    return {**PROTOCOLS[key], **override}
+
+
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 MD_DENSITIES_I = (0.05, 0.1, 0.2, 0.4)
@@ -371,23 +399,18 @@ def _converged(points, order=None):
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x)[:n], *chunks)
 
 
-def _simulate(method, points, n_sigma2, **run_kw):
-    """One vectorized run of ``method`` ("DSMC" or "MD") over a list of parameter dicts at
-    density ``n_sigma2``; returns the result dicts."""
-    from . import dsmc, md
+def _simulate(method, points, n_sigma2, **run):
+    """One vectorized run of ``method`` ("DSMC" or "MD") with the settings ``run`` over a list
+    of parameter dicts at density ``n_sigma2``; returns the result dicts."""
     from .gas import solid_fraction
+    from .sim import dsmc, md
 
-    module, base = (dsmc, DSMC_RUN) if method == "DSMC" else (md, MD_RUN)
     batch = Params(
         **{f: jnp.asarray([q[f] for q in points]) for f in points[0]},
         phi=jnp.full(len(points), solid_fraction(n_sigma2)),
     )
-    results, _, _ = module.run(batch, progress=True, **{**base, **run_kw})
+    results, _, _ = (dsmc if method == "DSMC" else md).run(batch, progress=True, **run)
     return results
-
-
-def _dsmc_points(points, n_sigma2, **run_kw):
-    return _simulate("DSMC", points, n_sigma2, **run_kw)
 
 
 def _point_rows(label, method, n_sigma2, points, results, ref=None):
@@ -509,18 +532,16 @@ def fig_simcaseI(out="figures", methods=("DSMC",), **run_kw):
 
     rows = _kept_rows(out, label, methods)
     if "DSMC" in methods:
-        res = _simulate("DSMC", points, 0.1, **run_kw)
+        res = _simulate("DSMC", points, 0.1, **protocol(label, "DSMC", **run_kw))
         rows += _point_rows(label, "DSMC", 0.1, points, res, ref)
     if "MD" in methods:
-        # λ = 0.5 tracers take energy out of the gas rather than in: N/50 of them do not disturb
-        # it, and their α = 1 point (Δ = Δ0 = 0, the same system for both λ) is the reference
-        # of both series. The λ = 4 points keep the few tracers of MD_RUN.
-        kw = {**MD_RUN, **run_kw}
-        many = {**kw, "tracers": max(kw["tracers"], kw["particles"] // 50)}
+        # the λ = 0.5 series' α = 1 point (Δ = Δ0 = 0, the same system for both λ) is the
+        # reference of both series
         low = [q for q in points if q["lam"] == 0.5]
         high = [q for q in points if q["lam"] == 4.0 and q["alpha"] < 1]
+        kw_low, kw_high = (protocol(label, "MD", f"lam={x}", **run_kw) for x in ("0.5", "4"))
         for n in MD_DENSITIES_I:
-            res = _simulate("MD", low, n, **many) + _simulate("MD", high, n, **kw)
+            res = _simulate("MD", low, n, **kw_low) + _simulate("MD", high, n, **kw_high)
             pts = low + high
             elastic = next(k for k, q in enumerate(pts) if q["alpha"] == 1)
             rows += _point_rows(label, "MD", n, pts, res, lambda q, e=elastic: e)
@@ -560,8 +581,7 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
     ]
     rows = _kept_rows(out, label, methods)
     for method in methods:
-        kw = {"replicas": 4 * MD_RUN["replicas"]} if method == "MD" else {}  # MD: few tracers
-        res = _simulate(method, points, n_sigma2, **{**kw, **run_kw})
+        res = _simulate(method, points, n_sigma2, **protocol(label, method, **run_kw))
         rows += _point_rows(label, method, n_sigma2, points, res)
     w_line = np.linspace(SIMCASE_II_OMEGAS[0], SIMCASE_II_OMEGAS[-1], 101)
     converged = _converged(
@@ -597,13 +617,12 @@ def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
     from .transport import D0
 
     label = "fig.simcaseIII"
-    kw = {**MD_RUN, **run_kw}
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in (0.4, 1.0)]
     rows = []
     for n in MD_DENSITIES_III:
-        (inelastic,) = _simulate("MD", points[:1], n, **{**kw, "replicas": 4 * kw["replicas"]})
-        ref_kw = {**kw, "tracers": max(kw["tracers"], kw["particles"] // 10)}
-        (elastic,) = _simulate("MD", points[1:], n, **ref_kw)
+        run = {x: protocol(label, "MD", x, **run_kw) for x in ("inelastic", "elastic")}
+        (inelastic,) = _simulate("MD", points[:1], n, **run["inelastic"])
+        (elastic,) = _simulate("MD", points[1:], n, **run["elastic"])
         rows += _point_rows(label, "MD", n, points, [inelastic, elastic], lambda q: 1)[:1]
     n_line = np.linspace(0.0, max(MD_DENSITIES_III), 41)
 
@@ -638,12 +657,12 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     ``transient``, the two-regime test of :func:`jaxgran.msd.two_regimes` (D on 2τ–10τ against
     the final window of the D0* fit, distinct beyond 3σ) goes into the CSV and the legend."""
     from . import msd as regimes
-    from ._simulation import mean_free_time
     from .gas import solid_fraction
+    from .sim.observables import mean_free_time
 
     n_sigma2, alphas = 0.4, (0.2, 0.5, 0.8)
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in alphas]
-    res = _simulate(method, points, n_sigma2, **run_kw)
+    res = _simulate(method, points, n_sigma2, **protocol(label, method, **run_kw))
     tau = mean_free_time(solid_fraction(n_sigma2))
     fig, (ax, bx) = _panels(2, width=5.0, height=4.0)
     rows = []
@@ -691,16 +710,11 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     return _save(fig, [{c: r.get(c, "") for c in columns} for r in rows], label, out)
 
 
-MSD_RUN = dict(particles=4000, tracers=1, replicas=64, collision_times=1200.0, equilibration=20.0)
-"""The paper's set-up for fig.MSD: N = 4000 with one tracer per system, lags up to 300 τ."""
-
-
 def fig_msd(out="figures", **run_kw):
-    """Fig. MSD (MD, the paper's set-up :data:`MSD_RUN`): ballistic, then at high density and
-    low α (the paper) a transient diffusive regime, then the final one."""
-    kw = {**MSD_RUN, **run_kw}
+    """Fig. MSD (MD, the paper's set-up, :data:`PROTOCOLS`): ballistic, then at high density
+    and low α (the paper) a transient diffusive regime, then the final one."""
     title = r"MD, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
-    return _msd_figure(out, "fig.MSD", "MD", title, True, **kw)
+    return _msd_figure(out, "fig.MSD", "MD", title, True, **run_kw)
 
 
 def fig_msd_dsmc(out="figures", **run_kw):
@@ -716,7 +730,8 @@ def fig_distributions(out="figures", **run_kw):
     Σ a_p S_p(c²) (P = P0 = SONINE_ORDER) and first Sonine (0, the Maxwellian)."""
     points = [dict(alpha=0.8, alpha0=0.8, lam=2.0, size_ratio=w, mass_ratio=w**2)
               for w in (0.5, 2.0)]  # fmt: skip
-    results = _simulate("DSMC", points, 0.1, **{**DSMC_RUN, "replicas": 8, **run_kw})
+    run = protocol("fig.distributions", "DSMC", **run_kw)
+    results = _simulate("DSMC", points, 0.1, **run)
     from .gas import solid_fraction
 
     theory = _converged([{**q, "phi": solid_fraction(0.1)} for q in points])
@@ -729,8 +744,8 @@ def fig_distributions(out="figures", **run_kw):
         maxwell = (np.exp(-edges[:-1]) - np.exp(-edges[1:])) / width  # bin averages
         uu = np.linspace(0.0, edges[-1], 121)
         for ax, species, coef, size in (
-            (axes[0], "gas", theory.a[i], DSMC_RUN["particles"]),
-            (axes[1], "tracer", theory.b[i], DSMC_RUN["tracers"]),
+            (axes[0], "gas", theory.a[i], run["particles"]),
+            (axes[1], "tracer", theory.b[i], run["tracers"]),
         ):
             density = np.asarray(r[f"density_{species}"])
             # Poisson error of the bin counts (snapshots one τ apart: roughly independent)

@@ -1,3 +1,4 @@
+import dataclasses
 import subprocess
 import sys
 
@@ -34,24 +35,32 @@ def run_python(script):
     return done.stdout
 
 
-def interrupted_and_resumed(module, p, kw, path, monkeypatch, interrupt_at, chunk="_advance_jit"):
+def interrupted_and_resumed(module, p, kw, path, monkeypatch, interrupt_at):
     """``module.run(p, **kw)`` straight through, and again with a checkpoint at ``path``,
-    interrupted (KeyboardInterrupt) in its ``interrupt_at``-th chunk (the ``chunk`` function
-    of ``module`` that runs one), then resumed from it.
+    interrupted (KeyboardInterrupt) in its ``interrupt_at``-th chunk, then resumed from it.
     Returns ((results, state) uninterrupted, (results, state) resumed)."""
     full, state_full, _ = module.run(p, **kw)
-    calls = {"n": 0}
-    advance = getattr(module, chunk)
-
-    def interrupted(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == interrupt_at:
-            raise KeyboardInterrupt
-        return advance(*args, **kwargs)
-
-    monkeypatch.setattr(module, chunk, interrupted)
+    monkeypatch.setattr(module, "simulator", interrupting(module.simulator, interrupt_at))
     with pytest.raises(KeyboardInterrupt):
         module.run(p, checkpoint=path, **kw)
-    monkeypatch.setattr(module, chunk, advance)
+    monkeypatch.undo()
     resumed, state_resumed, _ = module.run(p, resume=path, **kw)
     return (full, state_full), (resumed, state_resumed)
+
+
+def interrupting(make_simulator, interrupt_at):
+    """``make_simulator`` whose simulators raise KeyboardInterrupt in their
+    ``interrupt_at``-th chunk (the driver's zero-tick warm-up call not counted)."""
+
+    def make(*args, **kwargs):
+        sim, calls = make_simulator(*args, **kwargs), []
+
+        def advance(s, n):
+            calls.extend([n] * (n > 0))
+            if len(calls) == interrupt_at:
+                raise KeyboardInterrupt
+            return sim.advance(s, n)
+
+        return dataclasses.replace(sim, advance=advance)
+
+    return make

@@ -11,6 +11,10 @@ import pytest
 import jaxgran as jg
 from jaxgran import dsmc
 from jaxgran.collisions import collide_gas, collide_tracer
+from jaxgran.sim.dsmc import jax_engine
+
+ENGINES = ["numba", "jax"]
+_jax_advance = jax.jit(dsmc.advance, static_argnums=(1, 2))  # engine="jax"
 
 
 def dilute(n_sigma2=0.1, **kw):
@@ -48,40 +52,49 @@ def test_one_tracer_collision_eq_2_2_4bis():
     np.testing.assert_allclose(mu * w1 + w2, mu * v1 + v2, atol=1e-13)  # m0 v1 + m v2
 
 
-def small_run(p, n=300, tracers=40, steps=300, key=0):
+def advance(s, cfg, steps, engine):
+    """``steps`` steps of one replica by ``engine``."""
+    return _jax_advance(s, cfg, steps) if engine == "jax" else dsmc.advance(s, cfg, steps, "numba")
+
+
+def small_run(p, engine, n=300, tracers=40, steps=300, key=0):
     cfg = dsmc.make_config(p, particles=n, tracers=tracers, max_lag=100)
     s = dsmc.init(p, cfg, jax.random.PRNGKey(key))
-    return cfg, s, jax.jit(dsmc._advance, static_argnums=(1, 2))(s, cfg, steps)
+    return cfg, s, advance(s, cfg, steps, engine)
 
 
-def test_gas_conserves_momentum_and_elastic_energy():
-    cfg, s0, s = small_run(dilute(alpha=1.0))
-    assert int(s.collisions_gg) > 300
+@pytest.mark.parametrize("engine", ENGINES)
+def test_gas_conserves_momentum_and_elastic_energy(engine):
+    cfg, s0, s = small_run(dilute(alpha=1.0), engine)
+    assert int(s.tally.collisions_gg) > 300
     np.testing.assert_allclose(s.v.sum(0), 0.0, atol=1e-12)
     np.testing.assert_allclose(np.sum(s.v**2), np.sum(s0.v**2), rtol=1e-12)
-    cfg, s0, s = small_run(dilute(alpha=0.6, mass_ratio=2.0, lam=3.0))
+    cfg, s0, s = small_run(dilute(alpha=0.6, mass_ratio=2.0, lam=3.0), engine)
     np.testing.assert_allclose(s.v.sum(0), 0.0, atol=1e-12)  # tracers do not kick the gas
-    assert int(s.violations) == 0
+    assert int(s.tally.violations) == 0 and int(s.tally.collisions_tg) > 100
 
 
-def test_running_moments_and_speed_bounds_follow_the_velocities():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_running_moments_and_speed_bounds_follow_the_velocities(engine):
     """Between the exact recomputations (once per mean free time) the gas moments are updated
     collision by collision and the speed bounds only grow."""
-    cfg, s0, s = small_run(dilute(alpha=0.7, mass_ratio=2.0, lam=2.0), steps=321)
+    cfg, s0, s = small_run(dilute(alpha=0.7, mass_ratio=2.0, lam=2.0), engine, steps=321)
     v2 = np.sum(np.asarray(s.vel) ** 2, 1)
-    N = cfg.particles
+    N, bound = cfg.particles, s.particles.speed2_bound
     exact = [v2[:N].sum(), np.sum(v2[:N] ** 2), v2[N:].sum()]
-    np.testing.assert_allclose(s.moments, exact, rtol=1e-11)
-    assert s.speed2_bound[0] >= v2[:N].max() and s.speed2_bound[1] >= v2[N:].max()
-    assert s.speed2_bound[0] <= 1.5 * v2[:N].max()  # (and not far above)
+    np.testing.assert_allclose(s.particles.moments, exact, rtol=1e-11)
+    # (to the last bit: XLA may round |v|² = vx² + vy² with a fused multiply-add)
+    assert bound[0] >= v2[:N].max() * (1 - 1e-15) and bound[1] >= v2[N:].max() * (1 - 1e-15)
+    assert bound[0] <= 1.5 * v2[:N].max()  # (and not far above)
 
 
-def test_kick_mode_conserves_total_momentum():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_kick_mode_conserves_total_momentum(engine):
     p = dilute(alpha=0.8, mass_ratio=2.5, lam=2.0)
     cfg = dsmc.make_config(p, particles=300, tracers=1, kick=True, max_lag=100)
     s0 = dsmc.init(p, cfg, jax.random.PRNGKey(4))
-    s = jax.jit(dsmc._advance, static_argnums=(1, 2))(s0, cfg, 2000)
-    assert int(s.collisions_tg) > 10
+    s = advance(s0, cfg, 2000, engine)
+    assert int(s.tally.collisions_tg) > 10
     total = lambda st: np.asarray(st.v.sum(0) + 2.5 * st.vt.sum(0))
     np.testing.assert_allclose(total(s), total(s0), atol=1e-11)
 
@@ -99,17 +112,17 @@ def test_same_candidates_as_a_sequential_loop(kick):
     s = dsmc.init(p, cfg, jax.random.PRNGKey(5))
     s = dataclasses.replace(s, carry=jnp.array([0.7, 0.2]))
     key = jax.random.PRNGKey(6)
-    vel, tally, carry = dsmc._collide_all(s, cfg, key)
+    vel, tally, carry = jax_engine._collide_all(s, cfg, key)
     # the same draws, processed one by one in numpy
     m, N, Kg, Kt = s.model, cfg.particles, cfg.width_gg, cfg.width_tg
     V = np.array(s.vel)
-    bound = np.sqrt(np.asarray(s.speed2_bound))
+    bound = np.sqrt(np.asarray(s.particles.speed2_bound))
     w, w0 = 2 * bound[0] + 2 * float(m.delta), bound[1] + bound[0] + 2 * float(m.delta0)
     expected = np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]) + [0.7, 0.2]
     n = np.floor(expected)
     hits = [0, 0]
     for c in range(int(max(np.ceil(n[0] / Kg), np.ceil(n[1] / Kt)))):
-        a, b, u = map(np.asarray, dsmc._draw(jax.random.fold_in(key, c), cfg))
+        a, b, u = map(np.asarray, jax_engine._draw(jax.random.fold_in(key, c), cfg))
         for k in range(Kg + Kt):
             kind, index = (0, c * Kg + k) if k < Kg else (1, c * Kt + k - Kg)
             if index >= n[kind]:
@@ -119,7 +132,7 @@ def test_same_candidates_as_a_sequential_loop(kick):
             r = u[k] * (w if kind == 0 else w0)
             if not r < speed:
                 continue
-            sig = np.asarray(dsmc._unit_vector(g, speed, 2 * r / speed - 1))
+            sig = np.asarray(jax_engine._unit_vector(g, speed, 2 * r / speed - 1))
             if kind == 0:
                 new = collide_gas(V[a[k]], V[b[k]], sig, float(m.alpha), float(m.delta))
             else:
@@ -147,7 +160,70 @@ def test_same_candidates_as_a_sequential_loop(kick):
     np.testing.assert_allclose(tally.moments, change, rtol=1e-10)
 
 
-def test_elastic_collision_frequency_is_enskog():
+@pytest.mark.parametrize("kick", [False, True])
+def test_numba_candidate_kernel_equals_the_jax_rounds(kick):
+    """The engines' equivalence where it can be exact: given the JAX engine's candidates of a
+    step, in its slot order, the numba engine's candidate kernel (the one its step loop calls)
+    makes exactly the JAX rounds' accept/reject decisions and counts, and their velocities to
+    round-off (XLA fuses the arithmetic differently: ~1e-14). The engines draw different random
+    numbers, so whole runs are compared statistically (below)."""
+    from jaxgran.sim.dsmc import numba_engine
+
+    p = dilute(alpha=0.7, mass_ratio=2.0, lam=1.5)
+    cfg = dsmc.make_config(
+        p, particles=40, tracers=1 if kick else 8, kick=kick, max_lag=10, steps_per_collision=1
+    )
+    cfg = dataclasses.replace(cfg, width_gg=16, width_tg=4)
+    s = dsmc.init(p, cfg, jax.random.PRNGKey(5))
+    key = jax.random.PRNGKey(7)
+    vel, tally, _ = jax_engine._collide_all(s, cfg, key)
+    m, N, Kg, Kt = s.model, cfg.particles, cfg.width_gg, cfg.width_tg
+    V, acc, hits, bad = np.array(s.vel), np.zeros(5), [0, 0], 0
+    w, w0 = map(float, jax_engine._majorants(s))
+    n = np.floor(np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]))
+    for c in range(int(max(np.ceil(n[0] / Kg), np.ceil(n[1] / Kt)))):
+        a, b, u = map(np.asarray, jax_engine._draw(jax.random.fold_in(key, c), cfg))
+        for k in range(Kg + Kt):
+            kind, index = (0, c * Kg + k) if k < Kg else (1, c * Kt + k - Kg)
+            if index >= n[kind]:
+                continue
+            maj = w if kind == 0 else w0
+            coefs = (
+                (float(m.alpha), float(m.delta), 0.5, 0.5)
+                if kind == 0
+                else (float(m.alpha0), float(m.delta0), float(m.M), float(m.M0) * kick)
+            )
+            out = numba_engine._candidate(V, a[k], b[k], u[k] * maj, maj, *coefs, N, acc)
+            hits[kind] += out & 1
+            bad += out >> 1
+    assert hits[0] > 3 and hits[1] > 0
+    assert (hits[0], hits[1], bad) == (int(tally.gg), int(tally.tg), int(tally.bad))
+    np.testing.assert_allclose(V, np.asarray(vel), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(acc[:3], tally.moments, rtol=1e-11)
+    np.testing.assert_allclose(acc[3:], tally.speed2, rtol=1e-12)
+
+
+def test_numba_and_jax_engines_agree_in_distribution():
+    """Whole runs of the two engines (12 replicas each, different random numbers): the
+    per-replica γ0, Δ*, a2, D0* and collision frequency agree within 3 standard errors of
+    their difference (five quantities at 2σ would fail one honest run in four)."""
+    p = dilute(0.2, alpha=0.7, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
+    kw = dict(particles=400, tracers=64, replicas=12, collision_times=80, equilibration=10, key=1)
+    names = ("gamma0", "delta_star", "a2", "D0", "collision_frequency")
+    per = {}
+    for engine in ENGINES:
+        _, state, cfg = dsmc.run(p, engine=engine, **kw)
+        rows = [dsmc.measure(jax.tree_util.tree_map(lambda x, r=r: x[0, r], state), cfg)
+                for r in range(kw["replicas"])]  # fmt: skip
+        per[engine] = {q: np.array([row[q] for row in rows]) for q in names}
+    for q in names:
+        a, b = per["numba"][q], per["jax"][q]
+        se = math.hypot(a.std(ddof=1) / math.sqrt(a.size), b.std(ddof=1) / math.sqrt(b.size))
+        assert abs(a.mean() - b.mean()) < 3 * se, (q, a.mean(), b.mean(), se)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_elastic_collision_frequency_is_enskog(engine):
     res, _, _ = dsmc.run(
         dilute(0.2, alpha=1.0),
         particles=500,
@@ -155,6 +231,7 @@ def test_elastic_collision_frequency_is_enskog():
         replicas=4,
         collision_times=100,
         equilibration=5,
+        engine=engine,
     )
     r = res[0]
     enskog = math.sqrt(2 * math.pi) * jg.chi(jg.solid_fraction(0.2)) * 0.2 * math.sqrt(2 * r["T"])
@@ -162,17 +239,25 @@ def test_elastic_collision_frequency_is_enskog():
     assert r["violations"] == 0
 
 
-def test_steady_state_delta_star_and_gamma0():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_steady_state_delta_star_and_gamma0(engine):
     p = dilute(alpha=0.8, size_ratio=2.0, mass_ratio=4.0)
     res, _, _ = dsmc.run(
-        p, particles=1000, tracers=200, replicas=2, collision_times=100, equilibration=20
+        p,
+        particles=1000,
+        tracers=200,
+        replicas=2,
+        collision_times=100,
+        equilibration=20,
+        engine=engine,
     )
     r = res[0]
     assert abs(r["delta_star"] / jg.delta_star(0.8) - 1) < 0.03
     assert abs(r["gamma0"] / jg.gamma0(p) - 1) < 0.04
 
 
-def test_elastic_tracer_diffusion_matches_first_sonine():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_elastic_tracer_diffusion_matches_first_sonine(engine):
     """Elastic disks: the first Sonine D0* is ~3% below the exact (DSMC) value."""
     res, _, _ = dsmc.run(
         dilute(alpha=1.0),
@@ -181,6 +266,7 @@ def test_elastic_tracer_diffusion_matches_first_sonine():
         replicas=8,  # (four seeds: +1.8…+3.1% ± 0.6%; with 2 replicas of 400 τ, ± 1%)
         collision_times=200,
         equilibration=5,
+        engine=engine,
     )
     r = res[0]
     assert r["D0_err"] < 0.008 * r["D0"]
@@ -191,9 +277,8 @@ def test_same_seed_same_numbers_and_vmap_equals_separate_runs():
     p = dilute(alpha=0.7, lam=2.0)
     cfg = dsmc.make_config(p, particles=100, tracers=16, max_lag=50)
     keys = jax.random.split(jax.random.PRNGKey(9), 3)
-    adv = jax.jit(dsmc._advance, static_argnums=(1, 2))
-    separate = [adv(dsmc.init(p, cfg, k), cfg, 150) for k in keys]
-    batched = jax.jit(jax.vmap(lambda k: dsmc._advance(dsmc.init(p, cfg, k), cfg, 150)))(keys)
+    separate = [_jax_advance(dsmc.init(p, cfg, k), cfg, 150) for k in keys]
+    batched = jax.jit(jax.vmap(lambda k: dsmc.advance(dsmc.init(p, cfg, k), cfg, 150)))(keys)
     for i, s in enumerate(separate):  # the same collisions; floats equal up to XLA's reordering
         for a, b in zip(jax.tree_util.tree_leaves(s), jax.tree_util.tree_leaves(batched)):
             a, b = np.asarray(a), np.asarray(b)[i]
@@ -201,32 +286,26 @@ def test_same_seed_same_numbers_and_vmap_equals_separate_runs():
                 np.testing.assert_array_equal(a, b)
             else:
                 np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
-    assert int(separate[0].collisions_gg) > 50
-    again = adv(dsmc.init(p, cfg, keys[0]), cfg, 150)
+    assert int(separate[0].tally.collisions_gg) > 50
+    again = _jax_advance(dsmc.init(p, cfg, keys[0]), cfg, 150)
     np.testing.assert_array_equal(again.v, separate[0].v)
 
 
-def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch):
-    p = dilute(alpha=0.8, mass_ratio=2.0)
-    kw = dict(
-        particles=200,
-        tracers=16,
-        replicas=2,
-        collision_times=20,
-        equilibration=4,
-        chunk_collisions=4,
-        key=3,
-    )
-    from conftest import interrupted_and_resumed
-
-    (full, state_full), (resumed, state_resumed) = interrupted_and_resumed(
-        dsmc, p, kw, tmp_path / "ck.npz", monkeypatch, interrupt_at=4
-    )
-    for a, b in zip(
-        jax.tree_util.tree_leaves(state_full), jax.tree_util.tree_leaves(state_resumed)
-    ):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert resumed[0]["D0"] == full[0]["D0"]
+def test_numba_batch_equals_separate_runs_and_same_seed_same_numbers():
+    """Each replica's random numbers depend only on its key and step: a batch equals its
+    replicas run one by one, bit for bit, and a run split in two equals it in one piece."""
+    p = dilute(alpha=0.7, lam=2.0)
+    cfg = dsmc.make_config(p, particles=100, tracers=16, max_lag=50)
+    keys = jax.random.split(jax.random.PRNGKey(9), 3)
+    batch = jax.vmap(lambda k: dsmc.init(p, cfg, k))(keys)
+    together = dsmc.advance(batch, cfg, 150, engine="numba")
+    halves = dsmc.advance(dsmc.advance(batch, cfg, 70, "numba"), cfg, 80, "numba")
+    for i, k in enumerate(keys):
+        alone = dsmc.advance(dsmc.init(p, cfg, k), cfg, 150, engine="numba")
+        for x, y, z in zip(*map(jax.tree_util.tree_leaves, (alone, together, halves))):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y)[i])
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(z)[i])
+    assert int(together.tally.collisions_gg[0]) > 50
 
 
 def test_vectorized_over_parameter_points():
@@ -302,6 +381,7 @@ def test_dsmc_cli_json_and_seed():
         "collisions",
         "wall_s",
         "collisions_per_s",
+        "startup_s",
     }
     assert keys <= set(r) and r["collisions"] > 1000
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
@@ -357,3 +437,13 @@ def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):
     curve = msd[msd.msd.notna()]  # the other rows: the local slope
     assert set(msd.alpha) == {0.2, 0.5, 0.8} and (curve.msd > 0).all()
     assert (msd.D_local.notna() == msd.msd.isna()).all()
+
+
+def test_default_engine_is_numba_on_a_cpu_and_jax_on_an_accelerator(monkeypatch):
+    from jaxgran.sim import driver
+
+    assert driver.check_engine(None) == "numba"  # this machine: JAX on the CPU
+    monkeypatch.setattr(driver.jax, "default_backend", lambda: "gpu")
+    assert driver.check_engine(None) == "jax" and driver.check_engine("numba") == "numba"
+    with pytest.raises(ValueError, match="engine must be 'numba' or 'jax'"):
+        driver.check_engine("cuda")

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import jaxgran as jg
 from jaxgran import cli, dsmc, figures
 from jaxgran._io import atomic
-from jaxgran._simulation import load_checkpoint
+from jaxgran.sim.checkpoint import load as load_checkpoint
 
 P = jg.Params(alpha=0.8, phi=jg.solid_fraction(0.1))
 SMALL = dict(particles=100, tracers=8, collision_times=4, equilibration=1)
@@ -52,6 +52,7 @@ def one_line_error(done, text):
         (["--seed", "3"], "--seed 3 disagrees"),
         (["--density", "0.2"], "--density 0.2 disagrees"),
         (["--collision-times", "2"], "past the collision_times=2"),
+        (["--engine", "jax"], "--engine jax disagrees with the checkpoint"),
     ],
 )
 def test_resume_with_other_options_is_refused(dsmc_checkpoint, extra, text):
@@ -65,6 +66,8 @@ def test_library_resume_with_other_options_is_refused(dsmc_checkpoint):
         dsmc.run(P, resume=path, **{**SMALL, "tracers": 16})
     with pytest.raises(ValueError, match="made with mass_ratio=1.0, not 5.0"):
         dsmc.run(P.replace(mass_ratio=5.0), resume=path, **SMALL)
+    with pytest.raises(ValueError, match="made with engine=numba, not jax"):  # other numbers
+        dsmc.run(P, resume=path, engine="jax", **SMALL)
 
 
 def test_extended_resume_equals_the_longer_run(dsmc_checkpoint):
@@ -255,16 +258,10 @@ def test_phase_diagram_outputs(tmp_path):
 
 
 def test_ctrl_c_saves_and_says_how_to_resume(tmp_path, monkeypatch, capsys):
+    from conftest import interrupting
+
     path = tmp_path / "c.npz"
-    advance, calls = dsmc._advance_jit, []
-
-    def interrupted(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return advance(*args, **kwargs)
-
-    monkeypatch.setattr(dsmc, "_advance_jit", interrupted)
+    monkeypatch.setattr(dsmc, "simulator", interrupting(dsmc.simulator, 2))
     assert cli.main(["dsmc", *SMALL_ARGS, "--checkpoint", str(path)]) == 130
     err = capsys.readouterr().err
     assert "Traceback" not in err and f"--resume {path}" in err.splitlines()[-1]

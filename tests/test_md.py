@@ -1,6 +1,7 @@
 """Event-driven MD (jaxgran.md): collision rules, safe dynamics, measured equilibrium and HSS
 properties against the theory, determinism, vmap, checkpoint/resume, bad input."""
 
+import dataclasses
 import json
 
 import jax
@@ -16,14 +17,21 @@ def at(n_sigma2, **kw):
     return jg.Params(**{"alpha": 0.8, **kw}, phi=jg.solid_fraction(n_sigma2))
 
 
+def masses(s, config):
+    return np.r_[np.ones(config.particles), np.full(config.tracers, float(s.model.mass_ratio))]
+
+
 def momentum(s, config):
     _, v, _ = md.per_particle(s)
-    return np.asarray(jnp.sum(md._masses(s.model, config)[:, None] * v, axis=0))
+    return np.asarray(jnp.sum(masses(s, config)[:, None] * v, axis=0))
 
 
 def energy(s, config):
     _, v, _ = md.per_particle(s)
-    return float(0.5 * jnp.sum(md._masses(s.model, config) * jnp.sum(v**2, -1)))
+    return float(0.5 * jnp.sum(masses(s, config) * jnp.sum(v**2, -1)))
+
+
+advance = jax.jit(md.advance, static_argnums=(1, 2))  # the JAX engine
 
 
 step = jax.jit(md.step, static_argnums=1)
@@ -37,7 +45,7 @@ def first_collision(p, r, v):
     """Two gas disks and one tracer in a big box, run to the first collision."""
     config = md.make_config(p, particles=2, tracers=1, occupancy=0.01)
     s = md.from_positions(p, config, np.asarray(r, float), np.asarray(v, float))
-    while int(s.collisions_gg + s.collisions_tg) == 0:
+    while int(s.tally.collisions_gg + s.tally.collisions_tg) == 0:
         before = s
         s = step(s, config)
     return before, s, config
@@ -56,7 +64,7 @@ def test_one_gas_collision_eq_1_4(alpha):
     r = [[10.0, 10.0], [14.0, 10.4], [30.0, 30.0]]
     v = [[1.0, 0.1], [-1.0, 0.0], [0.0, 0.05]]
     before, after, config = first_collision(p, r, v)
-    assert int(after.collisions_gg) == 1
+    assert int(after.tally.collisions_gg) == 1
     sigma, dist = contact_normal(after, 0, 1)
     np.testing.assert_allclose(dist, 1.0, rtol=1e-12)  # at contact, σ = 1
     _, v0, _ = md.per_particle(before)
@@ -75,7 +83,7 @@ def test_one_tracer_collision_eq_2_2_4bis():
     r = [[10.0, 10.0], [40.0, 40.0], [13.0, 10.7]]  # tracer last
     v = [[0.5, 0.0], [0.0, 0.1], [-1.0, 0.0]]
     before, after, config = first_collision(p, r, v)
-    assert int(after.collisions_tg) == 1
+    assert int(after.tally.collisions_tg) == 1
     sigma, dist = contact_normal(after, 2, 0)  # tracer (1) to gas (2)
     np.testing.assert_allclose(dist, 1.5, rtol=1e-12)  # σ̄ = (σ + σ0)/2
     _, v0, _ = md.per_particle(before)
@@ -94,7 +102,11 @@ def test_no_overlap_and_conservation_over_1e5_events(alpha, n_sigma2):
     np.testing.assert_allclose(momentum(s0, config), 0.0, atol=1e-12)
     s = events(s0, config, 100_000)
     assert float(md.min_gap(s, config)) > -1e-9  # no overlap beyond round-off
-    assert int(s.overflow) == 0 and int(s.collisions_gg) > 10_000 and int(s.collisions_tg) > 0
+    assert (
+        int(s.health.overflow) == 0
+        and int(s.tally.collisions_gg) > 10_000
+        and int(s.tally.collisions_tg) > 0
+    )
     np.testing.assert_allclose(momentum(s, config), 0.0, atol=1e-10)
     if alpha == 1.0:  # Δ = Δ0 = 0 at α = 1: elastic
         np.testing.assert_allclose(energy(s, config), energy(s0, config), rtol=1e-11)
@@ -142,14 +154,14 @@ def test_same_seed_same_trajectory_and_vmap_equals_separate_runs():
     config = md.make_config(p, particles=120, tracers=2, max_lag=20)
     keys = jax.random.split(jax.random.PRNGKey(4), 3)
     batch = jax.vmap(lambda k: md.init(p, config, k))(keys)
-    batch = md._advance_jit(batch, config, 30)
+    batch = advance(batch, config, 30)
     for k in range(3):
-        alone = md._advance_jit(md.init(p, config, keys[k]), config, 30)
-        again = md._advance_jit(md.init(p, config, keys[k]), config, 30)
+        alone = advance(md.init(p, config, keys[k]), config, 30)
+        again = advance(md.init(p, config, keys[k]), config, 30)
         for a, b, c in zip(*(jax.tree_util.tree_leaves(x) for x in (alone, again, batch))):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # same seed
             np.testing.assert_allclose(np.asarray(c)[k], np.asarray(a), rtol=1e-9, atol=1e-9)
-        assert int(alone.collisions_gg) == int(batch.collisions_gg[k]) > 100
+        assert int(alone.tally.collisions_gg) == int(batch.tally.collisions_gg[k]) > 100
 
 
 def test_numba_engine_processes_the_same_events_as_the_jax_loop():
@@ -158,14 +170,16 @@ def test_numba_engine_processes_the_same_events_as_the_jax_loop():
     p = at(0.2, alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
     config = md.make_config(p, particles=200, tracers=20, max_lag=20)
     s0 = jax.vmap(lambda k: md.init(p, config, k))(jax.random.split(jax.random.PRNGKey(4), 3))
-    a = md._advance_jit(s0, config, 30)
+    a = advance(s0, config, 30)
     copy = jax.tree_util.tree_map(np.array, s0)
     b = md.advance(s0, config, 30, engine="numba")
-    # the stored predictions may differ (see jaxgran._md_numba), not the events processed
-    predictions = {"ev_time", "ev_kind", "ev_partner", "ev_count", "block_min", "block_arg",
-                   "stale", "clock"}  # fmt: skip
-    for f in set(md.State.__dataclass_fields__) - predictions:
-        for x, y in zip(*(jax.tree_util.tree_leaves(getattr(s, f)) for s in (a, b))):
+    # the stored predictions may differ (see jaxgran.sim.md.numba_engine), not the events
+    # processed
+    for f in set(md.State.__dataclass_fields__) - {"events", "clock"}:
+        x_tree, y_tree = getattr(a, f), getattr(b, f)
+        if f == "tally":  # (stale predictions are counted where they come up)
+            x_tree, y_tree = (dataclasses.replace(t, stale=0) for t in (x_tree, y_tree))
+        for x, y in zip(*map(jax.tree_util.tree_leaves, (x_tree, y_tree))):
             x, y = np.asarray(x), np.asarray(y)
             if x.dtype.kind == "f":  # (the same operations; chaos amplifies the summation order)
                 np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=f)
@@ -176,27 +190,33 @@ def test_numba_engine_processes_the_same_events_as_the_jax_loop():
     alone = md.advance(jax.tree_util.tree_map(lambda x: x[1], s0), config, 30, engine="numba")
     for x, y in zip(*(jax.tree_util.tree_leaves(s) for s in (alone, b))):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y)[1])  # a replica runs alone
-    assert min(int(np.sum(getattr(b, f))) for f in ("collisions_gg", "collisions_tg",
+    assert min(int(np.sum(getattr(b.tally, f))) for f in ("collisions_gg", "collisions_tg",
                "collisions_tt", "crossings", "stale")) > 0  # fmt: skip
     assert float(md.min_gap(jax.tree_util.tree_map(lambda x: x[0], b), config)) > -1e-9
     b2 = md.advance(b, config, 30, engine="numba")  # its own stored events are valid ones
-    a2 = md._advance_jit(b, config, 30)
-    assert np.array_equal(a2.collisions_gg, b2.collisions_gg) and np.array_equal(a2.count, b2.count)
+    a2 = advance(b, config, 30)
+    assert np.array_equal(a2.tally.collisions_gg, b2.tally.collisions_gg) and np.array_equal(
+        a2.particles.count, b2.particles.count
+    )
 
 
 def test_numba_engine_stops_a_replica_whose_cell_overflows():
     p = at(0.4)
     config = md.make_config(p, particles=200, tracers=2, occupancy=4, capacity=6)
     s0 = md.init(p, config, jax.random.PRNGKey(0))
-    assert int(s0.overflow) == 0
+    assert int(s0.health.overflow) == 0
     s = md.advance(s0, config, 100, engine="numba")
-    assert int(s.overflow) == 1 and int(s.stalls) == 0  # counted once, then no more events
+    assert (
+        int(s.health.overflow) == 1 and int(s.health.stalls) == 0
+    )  # counted once, then no more events
     s2 = md.advance(s, config, 100, engine="numba")
-    assert int(s2.collisions_gg) == int(s.collisions_gg) and int(s2.overflow) == 1
+    assert (
+        int(s2.tally.collisions_gg) == int(s.tally.collisions_gg) and int(s2.health.overflow) == 1
+    )
 
 
-@pytest.mark.parametrize("engine,chunk", [("numba", "_advance_numba"), ("jax", "_advance_jit")])
-def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch, engine, chunk):
+@pytest.mark.parametrize("engine", ["numba", "jax"])
+def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch, engine):
     p = at(0.2, alpha=0.7, lam=2.0)
     kw = dict(
         particles=120,
@@ -211,7 +231,7 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch,
     from conftest import interrupted_and_resumed
 
     (full, state_full), (resumed, state_resumed) = interrupted_and_resumed(
-        md, p, kw, tmp_path / "ck.npz", monkeypatch, interrupt_at=3, chunk=chunk
+        md, p, kw, tmp_path / "ck.npz", monkeypatch, interrupt_at=3
     )
     for a, b in zip(*(jax.tree_util.tree_leaves(x) for x in (state_full, state_resumed))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -270,7 +290,7 @@ def test_md_cli_json_and_seed():
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
 
 
-@pytest.mark.parametrize("flag,engine", [([], "numba"), (["--engine", "jax"], "jax")])
+@pytest.mark.parametrize("flag,engine", [([], None), (["--engine", "jax"], "jax")])
 def test_md_cli_engine_option(monkeypatch, capsys, flag, engine):
     from jaxgran import cli
 

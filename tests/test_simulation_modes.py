@@ -10,40 +10,47 @@ SHARDED = {
     "md": (
         "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
         "s = jax.vmap(lambda k: md.init(p, c, k))(keys)\n"
-        "one = jax.jit(md._advance_flat, static_argnums=(1, 2))\n"
+        "one = jax.jit(md.jax_engine._advance_flat, static_argnums=(1, 2))\n"
     ),
     "dsmc": (
         "c = dsmc.make_config(p, particles=200, tracers=8, max_lag=10)\n"
         "s = jax.vmap(lambda k: dsmc.init(p, c, k))(keys)\n"
-        "one = jax.jit(jax.vmap(lambda x, c, n: dsmc._advance(x, c, n, ('batch',)),\n"
+        "one = jax.jit(jax.vmap(lambda x, c, n: dsmc.jax_engine._advance(x, c, n, ('batch',)),\n"
         "    (0, None, None), axis_name='batch'), static_argnums=(1, 2))\n"
     ),
 }
 
+DSMC_CHECKS = (
+    "assert s.vel.dtype == np.float32 and int(s.tally.violations) == 0\n"
+    "m = s.particles.moments; v2 = np.sum(np.asarray(s.vel, float) ** 2, 1)\n"
+    "np.testing.assert_allclose(m, [v2[:300].sum(), (v2[:300] ** 2).sum(), v2[300:].sum()],"
+    " rtol=1e-4)\n"
+    "floats = jax.tree_util.tree_leaves(s)\n"
+)
 FLOAT32 = {
     "md": (
         "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
         "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50)\n"
-        "assert s.slots.dtype == np.float32, s.slots.dtype\n"
+        "assert s.particles.slots.dtype == np.float32, s.particles.slots.dtype\n"
         "assert float(md.min_gap(s, c)) > -1e-3\n"
-        "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.ev_time]\n"
+        "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.events.time]\n"
     ),
     "md-numba": (
         "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
         "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50, engine='numba')\n"
-        "assert s.slots.dtype == np.float32, s.slots.dtype\n"
+        "assert s.particles.slots.dtype == np.float32, s.particles.slots.dtype\n"
         "assert float(md.min_gap(s, c)) > -1e-3\n"
-        "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.ev_time]\n"
+        "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.events.time]\n"
     ),
     "dsmc": (
         "c = dsmc.make_config(p, particles=300, tracers=8, max_lag=20)\n"
         # 421 steps: 21 after the last exact recomputation of the moments
-        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421)\n"
-        "assert s.vel.dtype == np.float32 and int(s.violations) == 0\n"
-        "m = s.moments; v2 = np.sum(np.asarray(s.vel, float) ** 2, 1)\n"
-        "np.testing.assert_allclose(m, [v2[:300].sum(), (v2[:300] ** 2).sum(), v2[300:].sum()],"
-        " rtol=1e-4)\n"
-        "floats = jax.tree_util.tree_leaves(s)\n"
+        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421)\n" + DSMC_CHECKS
+    ),
+    "dsmc-numba": (
+        "c = dsmc.make_config(p, particles=300, tracers=8, max_lag=20)\n"
+        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421, engine='numba')\n"
+        + DSMC_CHECKS
     ),
 }
 
@@ -65,15 +72,15 @@ def test_replicas_sharded_over_devices_equal_one_device(module):
         + SHARDED[module]
         + f"a = jax.jit({module}.advance, static_argnums=(1, 2))(s, c, 20)\n"
         "b = one(s, c, 20)\n"
-        "assert len(a.collisions_gg.sharding.device_set) == 2\n"
-        "assert int(a.collisions_gg.sum()) == int(b.collisions_gg.sum()) > 100\n"
+        "assert len(a.tally.collisions_gg.sharding.device_set) == 2\n"
+        "assert int(a.tally.collisions_gg.sum()) == int(b.tally.collisions_gg.sum()) > 100\n"
         "for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):\n"
         "    np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-9)\n"
         "print('ok')\n"
     )
 
 
-@pytest.mark.parametrize("module", ["md", "md-numba", "dsmc"])
+@pytest.mark.parametrize("module", ["md", "md-numba", "dsmc", "dsmc-numba"])
 def test_float32_runs_without_nan(module):
     run(
         "import jax, numpy as np, jaxgran as jg; from jaxgran import dsmc, md\n"
@@ -81,6 +88,6 @@ def test_float32_runs_without_nan(module):
         + FLOAT32[module]
         + "assert all(np.isfinite(np.asarray(x)).all() for x in floats"
         " if np.asarray(x).dtype.kind == 'f')\n"
-        "assert int(s.collisions_gg) > 100\n"
+        "assert int(s.tally.collisions_gg) > 100\n"
         "print('ok')\n"
     )

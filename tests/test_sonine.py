@@ -134,7 +134,8 @@ def test_unsettled_truncation_is_flagged():
 
 def test_converged_theory_matches_the_dsmc():
     """Case II, ω = 0.5 (first Sonine is 13% low there): one short seeded DSMC point against
-    order 4, D0* within max(3%, 2σ), γ0 within 1%, the gas and tracer kurtosis within 0.02."""
+    order 4, D0* within max(3%, 2σ), γ0 within 1%, the gas and tracer kurtosis within 0.02,
+    the gas's c² density within 4 Poisson errors in every bin below c² = 2.4."""
     p = jg.Params(alpha=0.8, size_ratio=0.5, mass_ratio=0.25, phi=jg.solid_fraction(0.1), lam=2.0)
     (r,), _, _ = jg.dsmc.run(p, replicas=2, collision_times=100, particles=2000, tracers=200, key=1)
     s = sonine.solve(p, 4)
@@ -144,7 +145,9 @@ def test_converged_theory_matches_the_dsmc():
     assert abs(r["a2"] - s.a[0]) < 0.02 and abs(r["a2_tracer"] - s.b[0]) < 0.02
     u = 0.5 * (r["c2_bins"][1:] + r["c2_bins"][:-1])
     sonine_gas = np.exp(-u) * (1 + np.polynomial.laguerre.lagval(u, [0, 0, *s.a]))
-    assert np.max(np.abs(r["density_gas"][:12] / sonine_gas[:12] - 1)) < 0.03
+    counts = r["density_gas"] * (u[1] - u[0]) * 2000 * r["snapshots"]  # c² < 2.4: > 4000 each
+    z = (r["density_gas"] - sonine_gas) / (r["density_gas"] / np.sqrt(counts))
+    assert np.max(np.abs(z[:12])) < 4  # Poisson errors (snapshots one τ apart: ~independent)
 
 
 def test_cli_sonine():

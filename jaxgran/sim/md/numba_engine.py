@@ -1,6 +1,10 @@
-"""The event loop of :mod:`jaxgran.md` compiled with numba (``engine="numba"``).
+"""The MD's event loop compiled with numba (``engine="numba"``, the default on a CPU).
 
-The algorithm of :func:`jaxgran.md._event` on the same state arrays: the cell slots, one
+The algorithm of :mod:`.jax_engine` on the same state arrays, piece by piece: ``_event`` is
+``next_event``, ``_collide`` is ``collision`` with its writes, ``_cross`` is ``crossing`` with
+its writes, ``_predict`` and ``_climb`` are ``predict`` and ``_repredict``. The package
+docstring states the contract the two keep (the same events), which a test checks. Same state
+arrays: the cell slots: the cell slots, one
 earliest event per particle (a collision, made stale by the partner's collision counter, or
 the crossing of a cell wall), the same floating-point operations and tie-breaking (first
 minimum), so both engines process the same events in the same order and reach the same
@@ -19,28 +23,32 @@ event at a time without padding:
 
 At the end of each sampling interval the loop records what the observables need, the tracers'
 unwrapped positions and the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers), which
-:func:`jaxgran.md._record` adds to the MSD and the running sums (in JAX, for both engines);
-after the last interval it synchronises the clocks as :func:`jaxgran.md._sync` does.
+:func:`.jax_engine.record` adds to the MSD and the running sums (in JAX, for both engines);
+after the last interval it synchronises the clocks as :func:`.jax_engine.sync` does.
 
 One difference, for invalid runs only: a cell overflow stops its replica (counted in
 ``overflow``; ``md.run`` then raises), where the JAX loop goes on with the particle lost.
 """
 
+import dataclasses
 import functools
 from collections import namedtuple
 
+import jax
+import jax.numpy as jnp
 import numba
 import numpy as np
 
-from .collisions import impulse
+from ...collisions import impulse
+from ..dsmc.numba_engine import _flat
+from .jax_engine import record
+from .state import Config, State
 
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 _impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
 DONE, EVENT, OVERFLOW = 0, 1, 2
 ALL = np.arange(9)  # the 3 × 3 cells around a cell, in the order of neighbours()
 NEW = np.array([[0, 3, 6], [2, 5, 8], [0, 1, 2], [6, 7, 8]])  # entered by a move -x, +x, -y, +y
-TALLY = ("collisions_gg", "collisions_tg", "collisions_tt", "crossings", "stale", "overflow",
-         "stalls")  # fmt: skip
 
 # one replica's arrays (views of the batch) and its constants
 Replica = namedtuple(
@@ -65,7 +73,7 @@ def _wall(q, v, a):
 
 @_jit
 def _predict(s, g, k, t, cells):
-    """The earliest event of particle ``k`` from time ``t`` (:func:`jaxgran.md._predict`): its
+    """The earliest event of particle ``k`` from time ``t`` (:func:`.jax_engine.predict`): its
     earliest collision with the particles of the neighbour cells ``cells`` (indices into the
     3 × 3 block) — all 9, or after a crossing the 3 new ones, against the earliest collision
     found before (a partner whose motion has changed since then has predicted again itself) —
@@ -112,12 +120,28 @@ def _predict(s, g, k, t, cells):
 @_jit
 def _climb(s, k):
     """Refresh the tournament tree above particle ``k``: each node holds the earliest event of
-    its leaves, a tie going to the left (the first minimum, as :func:`jaxgran.md._event`'s
+    its leaves, a tie going to the left (the first minimum, as :func:`.jax_engine.next_event`'s
     argmin over blocks then within the block)."""
     node = s.tree_t.shape[0] // 2 + k
     s.tree_t[node], s.tree_b[node] = s.ev_time[k], k
     while node > 1:
         node //= 2
+        left = 2 * node + (s.tree_t[2 * node + 1] < s.tree_t[2 * node])
+        t, b = s.tree_t[left], s.tree_b[left]
+        if t == s.tree_t[node] and b == s.tree_b[node]:
+            return  # the tree above is consistent with this node, which did not change
+        s.tree_t[node], s.tree_b[node] = t, b
+
+
+@_jit
+def _build_tree(s):
+    """The tournament tree of the predictions, bottom up (ties to the left, as :func:`_climb`)."""
+    half = s.tree_t.shape[0] // 2
+    s.tree_t[half:] = np.inf
+    s.tree_t[half : half + s.ev_time.shape[0]] = s.ev_time
+    for k in range(half):
+        s.tree_b[half + k] = k
+    for node in range(half - 1, 0, -1):
         left = 2 * node + (s.tree_t[2 * node + 1] < s.tree_t[2 * node])
         s.tree_t[node], s.tree_b[node] = s.tree_t[left], s.tree_b[left]
 
@@ -200,7 +224,7 @@ def _cross(s, g, i, axis, t):
 
 @_jit
 def _event(s, g, t_stop):
-    """:func:`jaxgran.md._event`: process the earliest event if it comes before ``t_stop``."""
+    """:func:`.jax_engine._event`: process the earliest event if it comes before ``t_stop``."""
     t, i = s.tree_t[1], s.tree_b[1]
     if not t < t_stop:
         return DONE
@@ -246,7 +270,7 @@ def _record(s, g, t, rt, means):
 
 @_jit
 def _sync(s, t):
-    """:func:`jaxgran.md._sync`: every slot moved to time t, t the new zero of the clocks."""
+    """:func:`.jax_engine.sync`: every slot moved to time t, t the new zero of the clocks."""
     slots = s.slots
     for c in range(slots.shape[0]):
         for m in range(slots.shape[1]):
@@ -270,9 +294,7 @@ def _replica(s, g, dt_sample, max_events, rt, means):
         t0 = max(t0, s.slots[s.cell[k], min(s.slot[k], s.members.shape[1] - 1), 4])
     for k in range(s.cell.shape[0]):  # every prediction afresh (earliest collisions not kept)
         _predict(s, g, k, t0, ALL)
-    s.tree_t[:] = np.inf
-    for k in range(s.ev_time.shape[0]):
-        _climb(s, k)
+    _build_tree(s)
     for k in range(rt.shape[0]):
         t_stop = (k + 1) * dt_sample
         for _ in range(max_events):
@@ -303,29 +325,40 @@ def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, dt_s
 
 def neighbours(G):
     """(G², 9) the 3 × 3 cells around each cell of a periodic G × G grid, in the order of
-    :func:`jaxgran.md._predict`."""
+    :func:`.jax_engine.predict`."""
     c = np.arange(G * G)
     dx, dy = np.tile([-1, 0, 1], 3), np.repeat([-1, 0, 1], 3)
     return ((c[:, None] % G + dx) % G + G * ((c[:, None] // G + dy) % G)).astype(np.int64)
 
 
-def advance(s, config, n_samples):
+_TALLY = ("collisions_gg", "collisions_tg", "collisions_tt", "crossings", "stale")
+_HEALTH = ("overflow", "stalls")
+_PARTICLES = ("slots", "members", "cell", "slot", "image", "count")
+_EVENTS = {"ev_time": "time", "ev_kind": "kind", "ev_partner": "partner",
+           "ev_count": "partner_count", "block_min": "block_min",
+           "block_arg": "block_arg"}  # Replica field: Events field  # fmt: skip
+
+
+def _run(s, config, n_samples):
     """Run ``n_samples`` sampling intervals of the flat batch of states ``s`` (NumPy arrays with
-    one leading replica axis), updating its particle arrays in place and synchronising their
-    clocks. Returns the new counters (a dict of State fields) and the records: rt
-    (R, n_samples, N0, 2), means (R, n_samples, 3)."""
-    R, m, dtype, P = s.clock.shape[0], s.model, s.slots.dtype, s.cell.shape[1]
-    tree = 2 ** int(np.ceil(np.log2(s.ev_time.shape[1])))
-    tally = np.stack([getattr(s, f) for f in TALLY], axis=-1).astype(np.int64)
-    scalars = np.stack([s.virial, s.clock], axis=-1)
+    one leading replica axis), updating its particle and event arrays in place and synchronising
+    their clocks. Returns the new tallies (``tally``, ``health`` fields, ``clock``) and the
+    records: rt (R, n_samples, N0, 2), means (R, n_samples, 3)."""
+    R, m, P = s.clock.shape[0], s.model, s.particles.cell.shape[1]
+    dtype = s.particles.slots.dtype
+    tree = 2 ** int(np.ceil(np.log2(s.events.time.shape[1])))
+    counts = [getattr(s.tally, f) for f in _TALLY] + [getattr(s.health, f) for f in _HEALTH]
+    tally = np.stack(counts, axis=-1).astype(np.int64)
+    scalars = np.stack([s.tally.virial, s.clock], axis=-1)
     work = Replica(
-        **{f: getattr(s, f) for f in Replica._fields if hasattr(s, f)},
-        used=np.zeros(s.members.shape[:2], np.int64),
+        **{f: getattr(s.particles, f) for f in _PARTICLES},
+        **{f: getattr(s.events, g) for f, g in _EVENTS.items()},
+        used=np.zeros(s.particles.members.shape[:2], np.int64),
         tree_t=np.empty((R, 2 * tree), dtype),
         tree_b=np.zeros((R, 2 * tree), np.int64),
         col_time=np.empty((R, P), dtype),
         col_partner=np.empty((R, P), np.int64),
-        col_count=np.zeros((R, P), s.count.dtype),
+        col_count=np.zeros((R, P), s.particles.count.dtype),
         tally=tally,
         scalars=scalars,
     )
@@ -334,5 +367,60 @@ def advance(s, config, n_samples):
     _replicas(work, config.particles, config.grid, m.box, m.cell, neighbours(config.grid),
               m.contact, m.alpha_pair, m.delta_pair, m.mass_ratio, m.dt_sample,
               config.max_events, rt, means)  # fmt: skip
-    out = {f: tally[:, i].astype(np.int32) for i, f in enumerate(TALLY)}
-    return dict(out, virial=scalars[:, 0], clock=scalars[:, 1]), rt, means
+    out = {f: tally[:, i].astype(np.int32) for i, f in enumerate(_TALLY + _HEALTH)}
+    return out, scalars, rt, means
+
+
+def advance(s: State, config: Config, n_samples: int, out=None, host=False) -> State:
+    """``n_samples`` sampling intervals of a concrete state with any leading batch axes (never
+    modified), then the same :func:`.jax_engine.record` of the samples as the JAX engine. The
+    particle and event arrays are copied into ``out`` (a state of flat host arrays, e.g. one no
+    longer needed) if given, else into new arrays; ``host``: return them as those NumPy arrays
+    (no copy back into JAX arrays)."""
+    batch = s.clock.shape
+    flat = _flat(s, batch)
+    heavy = (flat.particles, flat.events)
+    work = out if out is not None else jax.tree_util.tree_map(np.empty_like, heavy)
+    jax.tree_util.tree_map(np.copyto, work, heavy)
+    flat = dataclasses.replace(flat, particles=work[0], events=work[1])
+    counts, scalars, rt, means = _run(flat, config, n_samples)
+    tally = dataclasses.replace(flat.tally, **{f: counts[f] for f in _TALLY}, virial=scalars[:, 0])
+    health = dataclasses.replace(flat.health, **{f: counts[f] for f in _HEALTH})
+    light = dataclasses.replace(flat, tally=tally, health=health, clock=scalars[:, 1])
+    light = _records(dataclasses.replace(light, particles=None, events=None), rt, means, config)
+    keep = (lambda x: x) if host else jnp.asarray
+    flat = dataclasses.replace(light, particles=jax.tree_util.tree_map(keep, work[0]),
+                               events=jax.tree_util.tree_map(keep, work[1]))  # fmt: skip
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+
+
+def chunked(config: Config):
+    """``advance(s, n)`` for the driver: each chunk writes into the host arrays of the chunk
+    before last (two sets in turn), so no chunk allocates (fresh pages cost more than the copy)
+    and the state that a Ctrl-C leaves to the checkpoint stays whole."""
+    spare = []
+
+    def advance_chunk(s, n):
+        new = advance(s, config, n, out=spare.pop() if spare else None, host=True)
+        if isinstance(s.particles.slots, np.ndarray):  # the host arrays of the chunk before
+            b = len(s.clock.shape)
+            flat = lambda x: x.reshape((-1,) + x.shape[b:])  # noqa: E731
+            spare.append(jax.tree_util.tree_map(flat, (s.particles, s.events)))
+        return new
+
+    return advance_chunk
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _records(light: State, rt, means, config: Config) -> State:
+    """:func:`.jax_engine.record` the samples (R, n, …) in order into ``light`` (a state
+    without particles: they are already synchronised, only the observed time moves on)."""
+
+    if rt.shape[1] == 0:
+        return light
+
+    def one(x, rt, means):
+        x = jax.lax.fori_loop(0, rt.shape[0], lambda k, y: record(y, config, rt[k], means[k]), x)
+        return dataclasses.replace(x, time=x.time + rt.shape[0] * x.model.dt_sample)
+
+    return jax.vmap(one)(light, rt, means)

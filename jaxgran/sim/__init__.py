@@ -1,0 +1,14 @@
+"""The simulations of Sec. 6: a homogeneous Enskog DSMC (:mod:`.dsmc`) and an event-driven MD of
+the same hard disks (:mod:`.md`).
+
+A simulator is a model (the constants taken from :class:`~jaxgran.Params`), a state (a pytree
+of named sub-pytrees: particles, tallies, :class:`~.observables.MSD`,
+:class:`~.observables.Sums`, …) and engines that advance that state: a compiled numba loop
+(the default on a CPU) and a traceable JAX loop (``jit``/``vmap``, accelerators). One driver
+(:mod:`.driver`) runs any of them: chunks, progress, checkpoints (:mod:`.checkpoint`),
+equilibration, sampling and timing.
+"""
+
+from . import checkpoint, driver, dsmc, md, observables
+
+__all__ = ["checkpoint", "driver", "dsmc", "md", "observables"]

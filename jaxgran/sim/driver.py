@@ -1,0 +1,323 @@
+"""The one driver of every simulator: chunks, progress, checkpoint and resume, equilibration,
+sampling, timing and results. It knows a simulator only through a :class:`Simulator`, the
+``(init, advance)`` pair of an engine (as blackjax's ``SamplingAlgorithm`` or jax-md's
+``(init, apply)``) with the few things a driver must ask of a state."""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import checkpoint as ckpt
+
+# XLA's CPU backend hands some reductions to YNNPACK, whose per-call set-up outweighs the work of
+# the small reductions in a simulation step
+COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+def lockstep(run, s, batch):
+    """``run`` (a function of states with one batch axis) applied to ``s``, whose leading axes
+    ``batch`` (replicas, parameter points) are flattened into one. With several local devices
+    (e.g. ``--xla_force_host_platform_device_count``, which the CLI sets to the CPU count) and a
+    batch they divide, each device runs its share with its own loop (``shard_map``: no
+    communication)."""
+    flat = jax.tree_util.tree_map(lambda x: jnp.reshape(x, (-1,) + jnp.shape(x)[len(batch) :]), s)
+    devices = jax.local_devices()
+    size = math.prod(batch)
+    if len(devices) > 1 and size % len(devices) == 0:
+        mesh = jax.sharding.Mesh(np.array(devices), ("replica",))
+        spec = jax.sharding.PartitionSpec("replica")
+        # (check_vma off: the replicas' loop conditions reduce over a vmap axis, per device)
+        run = jax.shard_map(run, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), run(flat))
+
+
+@dataclass(frozen=True)
+class Simulator:
+    """An engine of a simulator, as the driver sees it.
+
+    ``name``: the checkpoints' simulator ("dsmc", "md"); ``init(point, key)``: the state of one
+    replica (traceable: the driver ``vmap``s it over points and replicas); ``advance(state, n)``:
+    n ticks of a state with leading (points, replicas) axes; ``fresh(state)``: the observables
+    restarted (after equilibration); ``collisions(state)``: collisions since they restarted;
+    ``ticks_per_tau``: ticks per mean free time."""
+
+    name: str
+    init: Callable
+    advance: Callable
+    fresh: Callable
+    collisions: Callable
+    ticks_per_tau: int
+
+
+def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -> Simulator:
+    """The :class:`Simulator` of ``engine`` (None: :func:`default_engine`) for the simulator
+    package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
+    provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
+    key)`` and ``fresh(s, config)`` of one replica."""
+    import importlib
+
+    module = importlib.import_module(f"{__package__}.{name}.{check_engine(engine)}_engine")
+    return Simulator(
+        name=name,
+        init=lambda q, k: init(q, config, k),
+        advance=module.chunked(config),
+        fresh=lambda s: _fresh_batch(s, fresh, config),
+        collisions=collisions,
+        ticks_per_tau=ticks_per_tau,
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _fresh_batch(s, fresh, config):
+    """``fresh(s, config)`` of a state with leading batch axes (those of its scalar ``time``)."""
+    return lockstep(jax.vmap(lambda x: fresh(x, config)), s, s.time.shape)
+
+
+def compiled_chunks(advance_jit, config):
+    """``advance(s, n)`` for the driver from ``advance_jit(s, config, n)`` (jitted, ``config``
+    static): ``n`` passed as an array, so that one program serves every chunk length."""
+    return lambda s, n: advance_jit(s, config, jnp.asarray(n, jnp.int32))
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Where a run's wall time went: ``startup_s`` (initial states or the checkpoint read,
+    compilation or numba's cache load, equilibration), then ``sampling_s`` with ``collisions``
+    processed; ``wall_s`` is their sum."""
+
+    startup_s: float
+    sampling_s: float
+    collisions: int
+
+    @property
+    def wall_s(self):
+        return self.startup_s + self.sampling_s
+
+    @property
+    def collisions_per_s(self):
+        return self.collisions / self.sampling_s if self.sampling_s > 0 else float("nan")
+
+
+def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
+             collision_times, chunk_collisions, checkpoint=None, resume=None, progress=False,
+             header=None):  # fmt: skip
+    """Run ``sim`` at every point and replica: its initial states (or those of the
+    :class:`~jaxgran.sim.checkpoint.Checkpoint` ``resume``), ``equilibration`` mean free times,
+    the observables restarted, then ``collision_times`` τ, in chunks of ``chunk_collisions`` τ.
+    ``checkpoint`` is saved (with ``header``) after every chunk and on KeyboardInterrupt, which
+    is raised again. Returns (state, :class:`Timing`)."""
+    t0 = time.perf_counter()
+    n_equil = int(round(equilibration * sim.ticks_per_tau))
+    n_total = n_equil + int(round(collision_times * sim.ticks_per_tau))
+    chunk = max(1, int(round(chunk_collisions * sim.ticks_per_tau)))
+    start = lambda: initial_states(sim.init, points, n_points, replicas, key)
+    if resume is None:
+        state, done = start(), 0
+    else:
+        state, done = resume.state(jax.eval_shape(start)), resume.done
+        if done > n_total:
+            raise ValueError(
+                f"the checkpoint {resume.path} is {done} ticks into its run, past the "
+                f"collision_times={collision_times:g} asked for ({n_total} ticks)"
+            )
+    state = sim.advance(state, 0)  # compiles (or loads numba's cache) before any clock
+    sampling = done >= n_equil
+    t_sample, c_sample = (time.perf_counter(), sim.collisions(state)) if sampling else (None, 0)
+    try:
+        while done < n_total:
+            n = min(chunk, (n_equil - done) if done < n_equil else n_total - done)
+            state = sim.advance(state, n)
+            done += n
+            if done == n_equil:
+                state = jax.block_until_ready(sim.fresh(state))
+                t_sample, c_sample = time.perf_counter(), 0
+            if checkpoint is not None:
+                ckpt.save(checkpoint, state, done, header)
+            if progress:
+                _progress(sim, state, done, n_total, t0, t_sample, c_sample)
+    except KeyboardInterrupt:
+        if checkpoint is not None:  # the last whole chunk's state: resuming repeats no tick
+            ckpt.save(checkpoint, state, done, header)
+        raise
+    jax.block_until_ready(state)
+    t_end = time.perf_counter()
+    if progress:
+        sys.stderr.write("\n")
+    t_sample = t_end if t_sample is None else t_sample
+    timing = Timing(t_sample - t0, t_end - t_sample, sim.collisions(state) - c_sample)
+    return state, timing
+
+
+def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replicas, key,
+        equilibration, collision_times, chunk_collisions, checkpoint, resume, lags,
+        progress):  # fmt: skip
+    """What a simulator's ``run`` does whatever the simulator: check the arguments, take the lag
+    grid (and refuse other options) from the checkpoint ``resume``, build the config with
+    ``configure(points, max_lag=…, lags=…)``, then :func:`simulate` ``simulator(config)``.
+    ``ticks`` = (the config's name for ticks per mean free time, its value); the longest MSD lag
+    is ``lags_per_tick`` of the run; ``options`` go into the checkpoints' header as they are.
+    Returns (points, n_points, config, state, :class:`Timing`)."""
+    points, n_points = batch_points(p, replicas, collision_times, equilibration)
+    tick_name, ticks_per_tau = ticks
+    check = lags is None
+    longest = longest_lag(collision_times, ticks_per_tau, tick_name, lags_per_tick, check=check)
+    saved = None if resume is None else ckpt.load(resume, name)
+    if saved is not None and lags is None:
+        lags = saved.options["lags"]
+    config = configure(points, max_lag=longest, lags=lags)
+    header = ckpt.run_header(
+        name, points, replicas=replicas, key=key, equilibration=equilibration,
+        collision_times=collision_times, chunk_collisions=chunk_collisions, lags=config.lags,
+        **{tick_name: ticks_per_tau}, **options,
+    )  # fmt: skip
+    if saved is not None:
+        saved.check(header)
+    state_size = replicas * n_points * (config.particles + config.tracers) * 400
+    check_memory(state_size, f"the {name.upper()} state")
+    state, timing = simulate(
+        simulator(config),
+        points,
+        n_points,
+        replicas=replicas,
+        key=key,
+        equilibration=equilibration,
+        collision_times=collision_times,
+        chunk_collisions=chunk_collisions,
+        checkpoint=checkpoint,
+        resume=saved,
+        progress=progress,
+        header=header,
+    )
+    return points, n_points, config, state, timing
+
+
+def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
+    now = time.perf_counter()
+    if t_sample is None:
+        phase = "equilibrating"
+    else:
+        rate = (sim.collisions(state) - c_sample) / max(now - t_sample, 1e-9)
+        phase = f"{rate:,.3g} collisions/s"
+    sys.stderr.write(f"\r{sim.name}: {done}/{n_total} ticks ({100 * done / n_total:.0f}%), "
+                     f"{now - t0:.1f} s, {phase}   ")  # fmt: skip
+
+
+def results(state, points, n_points, measure, timing: Timing, extra=None):
+    """Per point: ``measure(state of the point)`` plus ``theory_D0`` (first Sonine, Eq. 4.4),
+    ``extra(point)``, and the run's timing: ``wall_s`` (the whole run), ``startup_s``
+    (compilation or cache load and equilibration) and ``collisions_per_s`` (every point and
+    replica's collisions over the sampling phase's wall time)."""
+    from ..transport import D0
+
+    out = []
+    for si, pi in per_point(state, points, n_points):
+        r = measure(si)
+        r.update(theory_D0=float(D0(pi)), **(extra(pi) if extra else {}))
+        r.update(wall_s=timing.wall_s, startup_s=timing.startup_s,
+                 collisions_per_s=timing.collisions_per_s)  # fmt: skip
+        out.append(r)
+    return out
+
+
+ENGINES = ("numba", "jax")
+
+
+def default_engine():
+    """The engine a run gets unless it names one: the compiled loop on a CPU, JAX's lockstep
+    loop on an accelerator (where the numba loops cannot run)."""
+    return "numba" if jax.default_backend() == "cpu" else "jax"
+
+
+def check_engine(engine):
+    """``engine`` or, if None, :func:`default_engine`; ``ValueError`` if unknown."""
+    engine = default_engine() if engine is None else engine
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be 'numba' or 'jax', got {engine!r}")
+    return engine
+
+
+def batch_points(p, replicas, collision_times, equilibration):
+    """Check a run's arguments; the parameter point(s) of ``p`` as 1-D NumPy fields."""
+    from ..checks import check_params, require
+
+    p = check_params(p)
+    points = jax.tree_util.tree_map(lambda x: np.atleast_1d(np.asarray(x, dtype=float)), p)
+    n_points = max(np.size(x) for x in jax.tree_util.tree_leaves(points))
+    points = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (n_points,)).copy(), points)
+    require(collision_times, lambda x, xp: x > 0, "collision_times must be > 0")
+    require(equilibration, lambda x, xp: x >= 0, "equilibration must be >= 0")
+    if replicas < 1:
+        raise ValueError(f"replicas must be >= 1, got {replicas}")
+    return points, n_points
+
+
+MAX_TICKS = 10**9  # a run past this many steps or samples would take weeks on any machine
+
+
+def longest_lag(collision_times, ticks_per_tau, name, lags_per_tick, check=True):
+    """The longest MSD lag, ``lags_per_tick`` × the ticks of ``collision_times`` τ of
+    ``ticks_per_tau`` ticks each; with ``check``, first refuse (before anything is compiled) a
+    run too long to finish or too short for two lags."""
+    if check:
+        _check_run_length(collision_times, ticks_per_tau, name, lags_per_tick)
+    ticks = float(collision_times) * ticks_per_tau
+    return int(ticks * lags_per_tick) if math.isfinite(ticks) else 0
+
+
+def _check_run_length(collision_times, ticks_per_tau, name, lags_per_tick):
+    if not isinstance(ticks_per_tau, (int, np.integer)) or ticks_per_tau > 10**4:
+        raise ValueError(f"{name} must be an integer in [1, 10000], got {ticks_per_tau!r}")
+    if ticks_per_tau < 1:
+        return  # make_config says why
+    ticks = float(collision_times) * ticks_per_tau
+    if not math.isfinite(ticks) or ticks > MAX_TICKS:
+        raise ValueError(
+            f"collision_times={collision_times:g} with {name}={ticks_per_tau} is {ticks:.3g} "
+            f"ticks, more than the {MAX_TICKS:.0e} a run can finish"
+        )
+    if int(ticks * lags_per_tick) < 2:
+        shortest = 2 / (lags_per_tick * ticks_per_tau)
+        raise ValueError(
+            f"collision_times={collision_times:g} is too short for an MSD of two lags "
+            f"(at least {shortest:g} mean free times with {name}={ticks_per_tau})"
+        )
+
+
+def check_memory(estimate, what, advice="fewer particles, tracers or replicas"):
+    """Refuse a computation that would need more than 80% of this machine's memory."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return
+    if estimate > 0.8 * total:
+        raise ValueError(
+            f"{what} needs about {estimate / 2**30:.3g} GiB, more than this machine's "
+            f"{total / 2**30:.3g} GiB allows: {advice}"
+        )
+
+
+def initial_states(init, points, n_points, replicas, key):
+    """``init(point, key)`` for every point and replica: a state with axes (points, replicas)."""
+    keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
+    keys = keys.reshape(n_points, replicas, -1)
+    pj = jax.tree_util.tree_map(jnp.asarray, points)
+    return jax.jit(jax.vmap(jax.vmap(init, (None, 0))))(pj, keys)
+
+
+def per_point(state, points, n_points):
+    """(state of point i, its Params with float fields) for each point."""
+    for i in range(n_points):
+        yield (
+            jax.tree_util.tree_map(lambda x, i=i: x[i], state),
+            jax.tree_util.tree_map(lambda x, i=i: float(x[i]), points),
+        )

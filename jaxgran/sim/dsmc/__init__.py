@@ -1,0 +1,169 @@
+"""Direct simulation Monte Carlo of the homogeneous Enskog equation of the Δ-model (Sec. 6).
+
+Units: m = σ = 1, and Δ = Δ*(α) of Eq. (1.17), so that the predicted HSS temperature is
+T = mΔ²/(2Δ*²) = 1/2 (thermal speed v0 = 1); an elastic gas (α = 1, Δ = 0) keeps T = 1/2.
+The density enters only through the collision rates, n σ² = 4φ/π with the Enskog factors χ
+and χ0 (Eqs. 4.11, 4.12); there is no spatial grid. The time step is 1/``steps_per_collision``
+of the mean free time τ = 1/ν_c of the gas at that temperature, ν_c = √(2π) χ n σ v0.
+
+Collisions (no-time-counter majorant sampling). The Enskog collision rate of a pair is
+(σ̄χ/A) ∫dσ̂ Θ(σ̂·g)(σ̂·g) = (σ̄χ/A) 2|g| in 2-D. Each step takes floor(E + carry) candidates of
+each kind (the fraction carried to the next step, as in Bird's NTC), where E is the expected
+number at the majorant w ≥ |g|: E = (N−1) χ n w dt for gas pairs (i ≠ j uniform) and
+E = 2 N0 σ̄ χ0 n w0 dt for tracer–gas pairs. A candidate is accepted if u w < |g| (u uniform)
+and then takes its σ̂ from the exact distribution ∝ Θ(σ̂·g)(σ̂·g): σ̂ = √(1−x²) ĝ + x ĝ⊥ with
+x = 2uw/|g| − 1, again uniform in (−1, 1). This is the scheme "uniform σ̂, accept with
+Θ(σ̂·g)(σ̂·g)/w" with the σ̂ integral done exactly, so π times fewer candidates are needed for
+the same collisions. The majorant is w = 2 v_max + 2Δ (w0 = v0_max + v_max + 2Δ0), where the
+speed bounds v_max, v0_max grow with every new speed a collision makes and are recomputed
+exactly once per mean free time, so w bounds |g|; a candidate with |g| > w (possible only
+after several kicks in one step) is counted in ``violations`` (zero in every test run).
+Gas pairs collide by Eqs. (1.1)–(1.2); a tracer and a gas particle by Eqs. (2.2.1bis)–(2.2.2bis),
+the gas partner unchanged unless ``kick`` (the paper's single tracer that also kicks). A step's
+candidates act as if one after the other, each on the velocities the earlier ones left.
+
+Two engines advance the same :class:`State`: ``"numba"`` (:mod:`.numba_engine`, the default on
+a CPU: each replica sequential, the replicas in parallel threads) and ``"jax"``
+(:mod:`.jax_engine`: traceable, ``vmap``-ped lockstep replicas, the default on an accelerator).
+They run the same step; they draw different random numbers, so they agree in distribution.
+
+Observables, stored without trajectories: tracer mean-square displacement on a log-spaced lag
+grid, averaged over tracers and time origins (separately for ``groups`` groups of tracers, for
+error bars), gas and tracer temperatures, the gas kurtosis a2, collision counts; and once per
+mean free time (a snapshot) the tracer kurtosis and histograms of c² = v²/(2T/m) for the gas
+and the tracers, the distributions that :mod:`jaxgran.sonine` predicts.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from ...params import Params
+from .. import driver
+from ..driver import Simulator, check_engine, results
+from ..observables import common_observables
+from . import jax_engine
+from .jax_engine import step
+from .state import BINS, C2_MAX, Config, Model, State, fresh, init, make_config, model
+
+__all__ = ["Config", "Model", "State", "advance", "init", "make_config", "measure", "model",
+           "run", "step"]  # fmt: skip
+
+
+def advance(s: State, config: Config, n_steps, engine="jax") -> State:
+    """``n_steps`` steps of states with any leading batch axes (replicas, parameter points).
+    ``engine="jax"``: traceable (:func:`jaxgran.sim.dsmc.jax_engine.advance`); ``"numba"``:
+    concrete states only, returns a new state (:mod:`.numba_engine`)."""
+    if check_engine(engine) == "jax":
+        return jax_engine.advance(s, config, n_steps)
+    from . import numba_engine
+
+    return numba_engine.advance(s, config, n_steps)
+
+
+def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
+    """Observables of one replica (or of a state with leading batch axes, reduced over
+    them): the MSD curve, and D0* from its long-time slope (see
+    :func:`jaxgran.sim.observables.fit_D0`: Eqs. 5.2, 5.2b, reduced like the theory); the error
+    bar is the standard error over tracer groups (and replicas)."""
+    s = jax.device_get(s)
+    gg, tg = int(np.sum(s.tally.collisions_gg)), int(np.sum(s.tally.collisions_tg))
+    return dict(
+        **common_observables(s, config, s.model.dt, fit_from),
+        collisions=gg + tg,
+        collisions_gg=gg,
+        collisions_tg=tg,
+        collision_frequency=2.0 * gg / (config.particles * float(np.sum(s.time))),
+        violations=int(np.sum(s.tally.violations)),
+        **_distributions(s),
+    )
+
+
+def _distributions(s: State) -> dict:
+    """The snapshot observables of :func:`measure`: the tracer kurtosis a2_tracer and the
+    densities of c² (``c2_bins`` edges; ``density_gas``, ``density_tracer``, normalized over
+    [0, ∞) so that they compare with e^{−c²}[1 + Σ a_p S_p(c²)]), from ``snapshots``
+    snapshots (summed over replicas)."""
+    d = s.distributions
+    snapshots = float(np.sum(d.snapshots))
+    counts = np.sum(np.reshape(d.histogram, (-1, 2, BINS)), axis=0)
+    width = C2_MAX / BINS
+    sizes = np.array([s.v.shape[-2], s.vt.shape[-2]]) * max(snapshots, 1.0)
+    density = counts / (sizes[:, None] * width)
+    return dict(
+        a2_tracer=float(np.sum(d.a2_tracer)) / snapshots if snapshots else float("nan"),
+        snapshots=snapshots,
+        c2_bins=np.linspace(0.0, C2_MAX, BINS + 1),
+        density_gas=density[0],
+        density_tracer=density[1],
+    )
+
+
+def _collisions(s: State) -> int:
+    return int(np.sum(s.tally.collisions_gg) + np.sum(s.tally.collisions_tg))
+
+
+def simulator(config: Config, engine=None) -> Simulator:
+    """The DSMC as the driver sees it, with ``engine`` ("numba", "jax"; None: the default for
+    this machine's JAX backend)."""
+    return driver.simulator(
+        "dsmc",
+        config,
+        engine,
+        init=init,
+        fresh=fresh,
+        collisions=_collisions,
+        ticks_per_tau=config.steps_per_collision,
+    )
+
+
+def run(
+    p: Params,
+    *,
+    key=0,
+    replicas=1,
+    collision_times=200.0,
+    equilibration=20.0,
+    particles=4000,
+    tracers=400,
+    kick=False,
+    steps_per_collision=50,
+    chunk_collisions=10.0,
+    progress=False,
+    checkpoint=None,
+    resume=None,
+    lags=None,
+    engine=None,
+):
+    """Run the DSMC at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points)
+    for ``equilibration`` then ``collision_times`` mean free times, ``replicas`` independent
+    replicas per point, in chunks of ``chunk_collisions`` mean free times, by ``engine``
+    ("numba", "jax"; default numba on a CPU, jax on an accelerator). Returns
+    ``(results, state, config)``; ``results`` is a list (one dict per point) of
+    :func:`measure` outputs plus ``theory_D0`` (first Sonine, Eq. 4.4) and the timing
+    (:func:`jaxgran.sim.driver.results`: ``wall_s``, ``startup_s``, ``collisions_per_s`` over
+    the sampling phase).
+
+    ``checkpoint``: file written after every chunk (and on KeyboardInterrupt, which is then
+    raised again);
+    ``resume``: continue from such a file, giving results identical to an uninterrupted run.
+    The run's arguments must be those of the checkpoint (``ValueError`` naming the first that
+    differs), except ``collision_times``, which may be extended; the lag grid stays the
+    checkpoint's. See :mod:`jaxgran.sim.checkpoint` for the format (no pickle).
+    """
+    engine = check_engine(engine)
+    configure = lambda points, **lag: make_config(  # noqa: E731
+        points, particles=particles, tracers=tracers, kick=kick,
+        steps_per_collision=steps_per_collision, **lag,
+    )  # fmt: skip
+    points, n_points, config, state, timing = driver.run(
+        "dsmc", p, configure=configure, simulator=lambda c: simulator(c, engine),
+        ticks=("steps_per_collision", steps_per_collision), lags_per_tick=1 / 2,
+        options=dict(particles=particles, tracers=tracers, kick=kick, engine=engine),
+        replicas=replicas, key=key, equilibration=equilibration,
+        collision_times=collision_times, chunk_collisions=chunk_collisions,
+        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress,
+    )  # fmt: skip
+    out = results(state, points, n_points, lambda si: measure(si, config), timing)
+    return out, state, config

@@ -1,0 +1,208 @@
+"""Event-driven molecular dynamics of Δ-model hard disks (Sec. 6).
+
+N gas disks (σ = m = 1) and N0 tracers (σ0 = ω, m0 = μ) in a periodic square box of side
+L = √(N/n) (n σ² the gas density), moving freely between collisions. Units and energy scale as
+in the DSMC: Δ = Δ*(α) of Eq. (1.17), so the predicted HSS temperature is T = 1/2 (v0 = 1),
+and Δ0 = λΔ. Gas pairs collide by Eqs. (1.1)–(1.2), tracer–gas pairs by
+Eqs. (2.2.1bis)–(2.2.2bis) (the gas partner recoils: this is the real dynamics), and two tracers
+by Eqs. (1.1)–(1.2) with α0, Δ0 (rare for N0 ≪ N; not in the theory).
+
+Exactly event-driven, on fixed-size arrays. Every particle keeps its position at its own
+last event time (a "delayed state"), its velocity, a collision counter and its one earliest
+predicted event: a collision with a partner (with the partner's counter at prediction time,
+so an event made stale by a later collision of the partner is recognised when it comes up)
+or the crossing of a wall of its cell. Cells have side a ≥ the largest contact distance, so
+a particle can only meet the particles of the 3 × 3 cells around its own: a prediction looks
+at 9 × ``capacity`` slots whatever N is. The earliest event is found with a two-level
+minimum (blocks of ``block`` particles: O(√N) work, no sequential tree walk). Each event
+advances the one or two particles involved to its time, applies the rule, and re-predicts
+only them. An approaching pair found overlapping by round-off collides at once, so no
+overlap can grow; a cell can overflow only beyond ``capacity`` (counted in ``overflow``,
+then ``run`` raises).
+
+Two engines advance the same :class:`State` (:func:`advance`): ``"numba"``
+(:mod:`.numba_engine`, the default on a CPU: each replica's events one after the other, the
+replicas in parallel threads) and ``"jax"`` (:mod:`.jax_engine`: traceable, one ``vmap``-ped
+event per replica per loop iteration, the default on an accelerator). Every
+1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
+(the same lag grid and time origins as the DSMC), with the gas and tracer temperatures, the
+kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure.
+
+The engines' contract, "the same events": from the same state both process the same events in
+the same order (the earliest predicted event, ties to the lowest particle; a collision is
+stale if the partner's counter moved since the prediction), with the same floating-point
+operations in each piece (prediction, collision, crossing), and sample at the same times with
+the same :func:`.jax_engine.record`. So they reach the same particle states and observables to
+round-off, which a test checks event for event; only their stored predictions may differ
+(:mod:`.numba_engine` keeps earliest collisions across crossings). A physics change goes into
+both pieces of the same name, or the test fails.
+
+Particle data (x, y, vx, vy, t_ref) live in the cell slots, so that a prediction reads 9
+contiguous blocks; :func:`per_particle` and :func:`positions` give per-particle arrays.
+Bad input: :func:`make_config` and :func:`run` check the parameters (``ValueError`` naming the
+parameter and its range, a density whose lattice start does not fit, too small a box, N < 2);
+``init``, ``step`` and ``advance`` are traceable and check nothing (build the config first).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import numpy as np
+
+from ... import gas
+from ...params import Params
+from .. import driver
+from ..driver import Simulator, check_engine, results
+from ..observables import common_observables
+from . import jax_engine
+from .jax_engine import step
+from .state import (
+    Config,
+    Model,
+    State,
+    fresh,
+    from_positions,
+    init,
+    make_config,
+    min_gap,
+    model,
+    per_particle,
+    positions,
+)
+
+__all__ = ["Config", "Model", "State", "advance", "from_positions", "init", "make_config",
+           "measure", "min_gap", "model", "per_particle", "positions", "run", "step"]  # fmt: skip
+
+SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+def advance(s: State, config: Config, n_samples, engine="jax") -> State:
+    """Run ``n_samples`` sampling intervals of states with any leading batch axes, then
+    synchronise the clocks: ``engine="jax"`` traceable (:func:`.jax_engine.advance`),
+    ``"numba"`` concrete states only (:func:`.numba_engine.advance`); the same events."""
+    if check_engine(engine) == "jax":
+        return jax_engine.advance(s, config, n_samples)
+    from . import numba_engine
+
+    return numba_engine.advance(s, config, n_samples)
+
+
+def _collisions(s: State) -> int:
+    t = s.tally
+    return int(np.sum(t.collisions_gg) + np.sum(t.collisions_tg) + np.sum(t.collisions_tt))
+
+
+def simulator(config: Config, engine=None) -> Simulator:
+    """The MD as the driver sees it, with ``engine`` ("numba", "jax"; None: the default for
+    this machine's JAX backend)."""
+    return driver.simulator(
+        "md",
+        config,
+        engine,
+        init=init,
+        fresh=fresh,
+        collisions=_collisions,
+        ticks_per_tau=config.samples_per_collision,
+    )
+
+
+def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
+    """Observables of one replica (or of a state with leading batch axes, reduced over them):
+    the MSD curve and D0* from its long-time slope (:func:`jaxgran.sim.observables.fit_D0`),
+    the gas and tracer temperatures, a2, collision counts and frequency (with the Enskog value
+    √(2π) χ n σ √(2T/m) at the measured T), and the reduced pressure
+    p* = P/(n_tot T_mix) = 1 + W/(2 t P T_mix) from the virial W = Σ r_ij·Δp_i (d = 2,
+    n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*)."""
+    s = jax.device_get(s)
+    common = common_observables(s, config, s.model.dt_sample, fit_from)
+    T, n = common["T"], float(np.ravel(s.model.n_sigma2)[0])
+    Tmix = float(np.sum(s.sums.Tmix) / np.sum(s.sums.samples))
+    t_total = float(np.sum(s.time))
+    ta = s.tally
+    gg, tg, tt = (int(np.sum(x)) for x in (ta.collisions_gg, ta.collisions_tg, ta.collisions_tt))
+    return dict(
+        **common,
+        collisions=gg + tg + tt,
+        collisions_gg=gg,
+        collisions_tg=tg,
+        collisions_tt=tt,
+        crossings=int(np.sum(ta.crossings)),
+        stale_events=int(np.sum(ta.stale)),
+        collision_frequency=2.0 * gg / (config.particles * t_total),
+        enskog_frequency=SQRT_2PI * float(gas.chi(gas.solid_fraction(n))) * n * math.sqrt(2 * T),
+        p_star=1.0 + float(np.sum(ta.virial)) / (2.0 * t_total * config.total * Tmix),
+        overflow=int(np.sum(s.health.overflow)),
+        stalls=int(np.sum(s.health.stalls)),
+    )
+
+
+def run(
+    p: Params,
+    *,
+    key=0,
+    replicas=1,
+    collision_times=200.0,
+    equilibration=20.0,
+    particles=4000,
+    tracers=4,
+    samples_per_collision=10,
+    chunk_collisions=10.0,
+    progress=False,
+    checkpoint=None,
+    resume=None,
+    lags=None,
+    occupancy=1.0,
+    engine=None,
+):
+    """Run the MD at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points,
+    φ > 0) for ``equilibration`` then ``collision_times`` mean free times τ, ``replicas``
+    independent replicas per point, in chunks of ``chunk_collisions`` τ, by ``engine``
+    (:func:`advance`): "numba" (the default on a CPU; the replicas in parallel threads) or "jax"
+    (one compiled lockstep loop, split over the local devices; the default on an
+    accelerator); both process the same events.
+    Returns ``(results, state, config)``: one dict per point of
+    :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4), ``theory_p_star`` (Eq. 1.16),
+    ``theory_delta_star`` (Eq. 1.17) and the timing (:func:`jaxgran.sim.driver.results`).
+    ``checkpoint``/``resume`` as in
+    :func:`jaxgran.dsmc.run` (identical results). Raises ``RuntimeError`` if a cell
+    overflowed or an interval hit ``max_events`` (the run is then invalid)."""
+    engine = check_engine(engine)
+
+    def configure(points, **lag):
+        config = make_config(points, particles=particles, tracers=tracers, occupancy=occupancy,
+                             samples_per_collision=samples_per_collision, **lag)  # fmt: skip
+        if tracers >= particles:
+            raise ValueError(
+                f"tracers must be fewer than the gas particles (a tracer limit), got {tracers} "
+                f"tracers and {particles} particles"
+            )
+        return config
+
+    points, n_points, config, state, timing = driver.run(
+        "md", p, configure=configure, simulator=lambda c: simulator(c, engine),
+        ticks=("samples_per_collision", samples_per_collision),
+        lags_per_tick=1 / 4,  # a quarter of the run: long lags have few independent origins
+        options=dict(particles=particles, tracers=tracers, occupancy=occupancy, engine=engine),
+        replicas=replicas, key=key, equilibration=equilibration,
+        collision_times=collision_times, chunk_collisions=chunk_collisions,
+        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress,
+    )  # fmt: skip
+    overflow, stalls = int(np.sum(state.health.overflow)), int(np.sum(state.health.stalls))
+    if overflow or stalls:
+        raise RuntimeError(
+            f"invalid MD run: {overflow} cell overflow(s) (raise "
+            f"capacity={config.capacity} via make_config), {stalls} "
+            f"interval(s) past max_events={config.max_events}"
+        )
+
+    def theory(pi):
+        ds = gas.delta_star(pi.alpha)
+        return dict(
+            theory_p_star=float(gas.pressure(pi.alpha, ds, pi.phi)),  # Eq. 1.16
+            theory_delta_star=float(ds),  # Eq. 1.17
+        )
+
+    out = results(state, points, n_points, lambda si: measure(si, config), timing, theory)
+    return out, state, config

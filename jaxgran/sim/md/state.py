@@ -1,0 +1,335 @@
+"""The MD's model, configuration and state, shared by its two engines."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ... import gas, tracer
+from ...checks import check_params, require
+from ...params import Params
+from ..observables import MSD, LagGrid, Sums, default_groups, log_lags, mean_free_time
+
+COLLISION, CROSS_X, CROSS_Y = 0, 1, 2
+_DX = np.array([-1, 0, 1] * 3)
+_DY = np.repeat([-1, 0, 1], 3)
+
+
+@dataclass(frozen=True)
+class Config(LagGrid):
+    """Static sizes (hashable: part of the compiled program); the lag grid is in samples."""
+
+    particles: int = 4000  # gas disks N
+    tracers: int = 4
+    grid: int = 3  # cells per side
+    capacity: int = 8  # slots per cell
+    block: int = 64
+    samples_per_collision: int = 10
+    max_events: int = 10**7  # per sampling interval: a guard against a stuck loop
+
+    @property
+    def total(self):
+        return self.particles + self.tracers
+
+    @property
+    def blocks(self):
+        return -(-self.total // self.block)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Model:
+    """Per-parameter-point constants (pytree leaves, so ``vmap`` maps over points)."""
+
+    mass_ratio: jax.Array
+    delta: jax.Array
+    box: jax.Array  # L
+    cell: jax.Array  # a = L/grid
+    n_sigma2: jax.Array
+    tau: jax.Array  # mean free time at T = 1/2
+    contact: jax.Array  # (3,) contact distances of gas-gas, tracer-gas, tracer-tracer pairs
+    alpha_pair: jax.Array  # (3,)
+    delta_pair: jax.Array  # (3,)
+    dt_sample: jax.Array  # tau / samples_per_collision
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Particles:
+    """Where the particles are: their rows in the cell slots (so that a prediction reads 9
+    contiguous blocks), each particle's cell and slot, box crossings and collision counter."""
+
+    slots: jax.Array  # (grid², capacity, 5): x, y, vx, vy, t_ref of the particle in each slot
+    members: jax.Array  # (grid², capacity) particle ids, -1 empty
+    cell: jax.Array  # (P,) the particle's cell
+    slot: jax.Array  # (P,) and slot in it
+    image: jax.Array  # (P, 2) box crossings: unwrapped position = r + L image
+    count: jax.Array  # (P,) collisions suffered
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Events:
+    """Each particle's one earliest predicted event, and the block minima over them."""
+
+    time: jax.Array  # (blocks*block,) earliest predicted event (inf: none, padding)
+    kind: jax.Array  # (P,) COLLISION, CROSS_X or CROSS_Y
+    partner: jax.Array  # (P,)
+    partner_count: jax.Array  # (P,) the partner's counter when predicted
+    block_min: jax.Array  # (blocks,)
+    block_arg: jax.Array  # (blocks,)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Tally:
+    """Events since the observables restarted."""
+
+    collisions_gg: jax.Array
+    collisions_tg: jax.Array
+    collisions_tt: jax.Array
+    crossings: jax.Array
+    stale: jax.Array  # predicted collisions whose partner had collided since
+    virial: jax.Array  # Σ r_ij·Δp_i over collisions
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Health:
+    """What makes a run invalid (kept through equilibration): cell overflows, and sampling
+    intervals that hit ``max_events``."""
+
+    overflow: jax.Array
+    stalls: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class State:
+    """The simulation state (a pytree) of one replica, or a batch with leading axes."""
+
+    model: Model
+    particles: Particles
+    events: Events
+    clock: jax.Array  # time since the last synchronisation
+    time: jax.Array  # observed time (synchronised chunks since the observables restarted)
+    tick: jax.Array  # samples taken
+    tally: Tally
+    health: Health
+    msd: MSD
+    sums: Sums
+
+
+def _contacts(size_ratio, tracers):
+    """The largest and the smallest contact distance among the pair kinds present."""
+    w = np.asarray(size_ratio, float)
+    pairs = [np.ones_like(w), 0.5 * (1.0 + w)] + ([w] if tracers > 1 else [])
+    return float(np.max(pairs)), float(np.min(pairs))
+
+
+def make_config(
+    p: Params,
+    *,
+    particles=4000,
+    tracers=4,
+    lags=None,
+    max_lag=None,
+    origin_every=None,
+    groups=None,
+    samples_per_collision=10,
+    occupancy=1.0,
+    capacity=None,
+) -> Config:
+    """A :class:`Config` able to run every parameter point of ``p`` (fields may be arrays of
+    points). Cells: the most per side with side a ≥ max(largest contact distance,
+    √(occupancy/n)); ``capacity`` slots per cell (default: the fewer of the hard-core bound
+    ⌈√2 a/σ_min⌉² and mean + 8√mean + 4)."""
+    p = check_params(p)
+    require(p.phi, lambda x, xp: x > 0, "the MD needs a density n sigma^2 > 0 (phi > 0)")
+    if particles < 2:
+        raise ValueError(f"particles must be >= 2, got {particles}")
+    if tracers < 1:
+        raise ValueError(f"tracers must be >= 1, got {tracers}")
+    if samples_per_collision < 1:
+        raise ValueError(f"samples_per_collision must be >= 1, got {samples_per_collision}")
+    groups = default_groups(tracers) if groups is None else groups
+    if tracers % groups:
+        raise ValueError(f"tracers must be a multiple of groups={groups}, got {tracers}")
+    n = np.asarray(gas.reduced_density(p.phi), float)
+    box = np.sqrt(particles / n)
+    smax, smin = _contacts(p.size_ratio, tracers)
+    total = particles + tracers
+    side = math.ceil(math.sqrt(total))
+    if np.any(box / side < smax):
+        n_max = particles / (side * smax) ** 2
+        raise ValueError(
+            f"density too high: {total} disks of contact distance up to {smax:g} do not fit "
+            f"the starting square lattice of the box; n sigma^2 must be <= {n_max:.4g} here, "
+            f"got {float(np.max(n)):.4g}"
+        )
+    grid = int(np.min(np.floor(box / np.maximum(smax, np.sqrt(occupancy / n)))))
+    if grid < 3:
+        raise ValueError(
+            f"box too small for a cell list: side L = {float(np.min(box)):.4g} must hold 3 "
+            f"cells of side >= {smax:g}; use more particles"
+        )
+    a = float(np.max(box)) / grid
+    mean = total / grid**2
+    hard = math.ceil(math.sqrt(2.0) * a / smin * (1 + 1e-9)) ** 2
+    if capacity is None:
+        capacity = int(min(hard, math.ceil(mean + 8.0 * math.sqrt(mean) + 4.0)))
+    if max_lag is None:
+        max_lag = 100 * samples_per_collision
+    return Config(
+        lags=log_lags(max_lag) if lags is None else tuple(int(x) for x in lags),
+        origin_every=int(origin_every or samples_per_collision),
+        groups=groups,
+        particles=particles,
+        tracers=tracers,
+        grid=grid,
+        capacity=int(capacity),
+        block=max(8, 2 ** round(math.log2(math.sqrt(total)))),
+        samples_per_collision=int(samples_per_collision),
+    )
+
+
+def model(p: Params, config: Config) -> Model:
+    """The constants of the simulation at parameter point ``p`` (traceable)."""
+    p = p.resolved()
+    n = jnp.asarray(gas.reduced_density(p.phi), float)  # n sigma^2, Eq. (1.14)
+    box = jnp.sqrt(config.particles / n)
+    tau = jnp.asarray(mean_free_time(p.phi), n.dtype)  # an array leaf, as the engines expect
+    ds = gas.delta_star(p.alpha)
+    w = jnp.asarray(p.size_ratio, float)
+    return Model(
+        mass_ratio=jnp.asarray(p.mass_ratio, float),
+        delta=ds,
+        box=box,
+        cell=box / config.grid,
+        n_sigma2=n,
+        tau=tau,
+        contact=jnp.stack([jnp.ones_like(w), 0.5 * (1.0 + w), w]),
+        alpha_pair=jnp.stack([p.alpha, p.alpha0, p.alpha0]).astype(float),
+        delta_pair=jnp.stack([ds, p.lam * ds, p.lam * ds]),
+        dt_sample=tau / config.samples_per_collision,
+    )
+
+
+def _masses(m: Model, config: Config):
+    return jnp.concatenate(
+        [jnp.ones(config.particles), jnp.full(config.tracers, 1.0) * m.mass_ratio]
+    )
+
+
+def init(p: Params, config: Config, key) -> State:
+    """Disks on randomly chosen sites of a square lattice, each shifted at random by less
+    than half the room left between contact distance and spacing (so no overlap); gas
+    velocities at the HSS temperature T = 1/2 of Eq. (1.17), tracers at γ0 T (Eq. 2.6.2),
+    then the centre-of-mass velocity removed (zero total momentum). Traceable."""
+    m = model(p, config)
+    N, N0, P = config.particles, config.tracers, config.total
+    side = math.ceil(math.sqrt(P))
+    k_site, k_shift, k_gas, k_tr = jax.random.split(key, 4)
+    sites = jax.random.permutation(k_site, side * side)[:P]
+    spacing = m.box / side
+    smax = jnp.max(m.contact if N0 > 1 else m.contact[:2])
+    room = 0.499 * (spacing - smax)
+    shift = jax.random.uniform(k_shift, (P, 2), minval=-1.0, maxval=1.0) * room
+    r = (jnp.stack([sites % side, sites // side], axis=-1) + 0.5) * spacing + shift
+    v_gas = jax.random.normal(k_gas, (N, 2)) * math.sqrt(0.5)
+    g0 = tracer.gamma0(p)
+    v_tr = jax.random.normal(k_tr, (N0, 2)) * jnp.sqrt(0.5 * g0 / m.mass_ratio)
+    v = jnp.concatenate([v_gas, v_tr])
+    mass = _masses(m, config)
+    v = v - jnp.sum(mass[:, None] * v, axis=0) / jnp.sum(mass)
+    return _build(m, config, r, v)
+
+
+def from_positions(p: Params, config: Config, r, v) -> State:
+    """A state with the given positions (P, 2) and velocities (P, 2) (gas first, then the
+    tracers); raises ``ValueError`` if two disks overlap."""
+    state = _build(model(check_params(p), config), config, jnp.asarray(r), jnp.asarray(v))
+    gap = float(min_gap(state, config))
+    if gap < -1e-9:
+        raise ValueError(f"disks overlap: the closest pair is {-gap:.3g} inside contact")
+    return state
+
+
+def _build(m: Model, config: Config, r, v) -> State:
+    G, C, P = config.grid, config.capacity, config.total
+    r = jnp.mod(r, m.box)
+    cxy = jnp.clip(jnp.floor(r / m.cell).astype(jnp.int32), 0, G - 1)
+    cell = cxy[:, 0] + G * cxy[:, 1]
+    order = jnp.argsort(cell, stable=True)
+    sorted_cell = cell[order]
+    first = jnp.searchsorted(sorted_cell, sorted_cell).astype(jnp.int32)
+    rank = jnp.zeros(P, jnp.int32).at[order].set(jnp.arange(P, dtype=jnp.int32) - first)
+    slot = jnp.where(rank < C, rank, C)
+    ids = jnp.arange(P, dtype=jnp.int32)
+    rows = jnp.concatenate([r, v, jnp.zeros((P, 1), r.dtype)], axis=1)
+    zero_i = jnp.zeros(P, jnp.int32)
+    particles = Particles(
+        slots=jnp.zeros((G * G, C, 5), r.dtype).at[cell, slot].set(rows, mode="drop"),
+        members=jnp.full((G * G, C), -1, jnp.int32).at[cell, slot].set(ids, mode="drop"),
+        cell=cell,
+        slot=slot,
+        image=jnp.zeros((P, 2), jnp.int32),
+        count=zero_i,
+    )
+    from .jax_engine import predict  # the engines share the state, not the other way round
+
+    t, kind, partner, pcount = jax.vmap(lambda k: predict(particles, m, config, k, 0.0))(ids)
+    ev_time = jnp.full(config.blocks * config.block, jnp.inf, r.dtype).at[:P].set(t)
+    blocks = ev_time.reshape(config.blocks, config.block)
+    arg = jnp.argmin(blocks, axis=1) + config.block * jnp.arange(config.blocks)
+    events = Events(ev_time, kind, partner, pcount, blocks.min(axis=1), arg.astype(jnp.int32))
+    z = jnp.zeros((), jnp.int32)
+    health = Health(overflow=jnp.sum(rank >= C, dtype=jnp.int32), stalls=z)
+    s = State(m, particles, events, jnp.zeros((), r.dtype), None, None, None, health, None, None)
+    return fresh(s, config)
+
+
+def per_particle(s: State):
+    """Per-particle arrays (r, v, t_ref): positions (P, 2) in the box frame at the particles'
+    own times t_ref (P,), velocities (P, 2); gas first, then the tracers."""
+    p = s.particles
+    rows = p.slots[p.cell, jnp.minimum(p.slot, p.members.shape[-1] - 1)]
+    return rows[:, :2], rows[:, 2:4], rows[:, 4]
+
+
+def positions(s: State, t=None):
+    """Positions (P, 2) at time ``t`` (default: the state's clock), box frame, not wrapped."""
+    r, v, t_ref = per_particle(s)
+    return r + v * ((s.clock if t is None else t) - t_ref)[:, None]
+
+
+def fresh(s: State, config: Config) -> State:
+    """The observables restarted (after equilibration): their clocks, tallies and sums; the
+    :class:`Health` counters are kept (they flag an invalid run)."""
+    dtype = s.particles.slots.dtype
+    z, zero = jnp.zeros((), jnp.int32), jnp.zeros((), dtype)
+    return dataclasses.replace(
+        s,
+        time=zero,
+        tick=z,
+        tally=Tally(z, z, z, z, z, zero),
+        msd=MSD.empty(config, config.tracers, dtype),
+        sums=Sums.zero(dtype),
+    )
+
+
+def min_gap(s: State, config: Config):
+    """min over pairs of (distance − contact distance) at the state's clock (O(P²): for tests
+    and checks); negative means an overlap."""
+    m, N = s.model, config.particles
+    r = positions(s)
+    d = r[:, None, :] - r[None, :, :]
+    d = d - m.box * jnp.round(d / m.box)
+    kind = (jnp.arange(config.total) >= N).astype(jnp.int32)
+    gap = jnp.sqrt(jnp.sum(d * d, -1)) - m.contact[kind[:, None] + kind[None, :]]
+    return jnp.min(jnp.where(jnp.eye(config.total, dtype=bool), jnp.inf, gap))

@@ -1,0 +1,207 @@
+"""What every simulator measures alike: the tracer MSD on a lag grid (a ring of time
+origins), the running sums of the temperatures and the kurtosis, and the D0* fit.
+
+Both are pytrees that a state holds as named sub-pytrees (``State.msd``, ``State.sums``); an
+engine adds one sample with :meth:`MSD.record` and :meth:`Sums.record` (or, compiled, with the
+same arithmetic in the same order: the numba engines are tested against these)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import gas
+
+
+@dataclass(frozen=True)
+class LagGrid:
+    """Observation ticks: a new time origin every ``origin_every`` ticks, the MSD kept at the
+    ages ``lags`` (in ticks), for ``groups`` groups of tracers."""
+
+    lags: tuple = (1,)
+    origin_every: int = 50
+    groups: int = 8
+
+    @property
+    def origins(self):
+        return max(self.lags) // self.origin_every + 2
+
+    @property
+    def max_matches(self):
+        """The most time origins whose age is on the lag grid at any one tick."""
+        return self.matches.shape[1]
+
+    @property
+    def matches(self):
+        """(origin_every, S, 2) int table: at a tick k with k mod origin_every = ρ, the origins
+        made m = 0, 1, … periods ago have ages ρ + m·origin_every; row ρ lists (m, lag index)
+        for the ages on the lag grid (m = −1: padding)."""
+        e, index = self.origin_every, {lag: i for i, lag in enumerate(self.lags) if lag > 0}
+        rows = [
+            [(m, index[r + m * e]) for m in range(self.origins) if r + m * e in index]
+            for r in range(e)
+        ]
+        S = max(1, max(len(row) for row in rows))
+        table = np.full((e, S, 2), -1, np.int32)
+        for r, row in enumerate(rows):
+            table[r, : len(row)] = np.reshape(row, (-1, 2))
+        return table
+
+
+def log_lags(max_lag, n=60):
+    """About ``n`` distinct integer lags, log-spaced from 1 to ``max_lag``."""
+    return tuple(int(x) for x in np.unique(np.round(np.geomspace(1, max(max_lag, 1), n))))
+
+
+def default_groups(tracers):
+    """Tracer groups for the error bar: the largest of 8, 4, 2, 1 dividing ``tracers``."""
+    return next(g for g in (8, 4, 2, 1) if tracers % g == 0)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class MSD:
+    """The tracer MSD on a :class:`LagGrid`: the unwrapped positions at the last ``origins``
+    time origins (a ring buffer) and, per lag and tracer, the sum of |r(t0 + lag) − r(t0)|²
+    over the origins that reached that age (grouped only in :func:`fit_D0`)."""
+
+    origin_r: jax.Array  # (K, N0, 2) positions at the time origins
+    origin_step: jax.Array  # (K,) tick of each origin (-1: unused)
+    sum: jax.Array  # (L, N0) rows: lags (the scatter of record needs no transpose)
+    count: jax.Array  # (L,) origins summed per lag
+
+    @classmethod
+    def empty(cls, grid: LagGrid, tracers, dtype=None) -> MSD:
+        K, L = grid.origins, len(grid.lags)
+        return cls(
+            origin_r=jnp.zeros((K, tracers, 2), dtype),
+            origin_step=jnp.full((K,), -1, jnp.int32),
+            sum=jnp.zeros((L, tracers), dtype),
+            count=jnp.zeros((L,), dtype),
+        )
+
+    def record(self, k, r, grid: LagGrid) -> MSD:
+        """Record the unwrapped tracer positions ``r`` (N0, 2) at tick ``k``: a new origin
+        every ``origin_every`` ticks, and |r(k) − r(k − lag)|² for the (static number of)
+        origins whose age is on the lag grid (:attr:`LagGrid.matches`)."""
+        K, e = grid.origins, grid.origin_every
+        slot = (k // e) % K
+        new_origin = k % e == 0
+        origin_r = self.origin_r.at[slot].set(jnp.where(new_origin, r, self.origin_r[slot]))
+        origin_step = self.origin_step.at[slot].set(
+            jnp.where(new_origin, k, self.origin_step[slot])
+        )
+        m, lag_index = jnp.asarray(grid.matches)[k % e].T  # (S,)
+        sel = (slot - m) % K
+        ok = (m >= 0) & (origin_step[sel] == k - (k % e + m * e)) & (origin_step[sel] >= 0)
+        d = r[None] - origin_r[sel]
+        d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: summing an axis of 2 is slow
+        row = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
+        return MSD(
+            origin_r=origin_r,
+            origin_step=origin_step,
+            sum=self.sum.at[row].add(d2, mode="drop"),
+            count=self.count.at[row].add(jnp.ones_like(row, self.count.dtype), mode="drop"),
+        )
+
+
+def temperature(v2, mass=1.0):
+    """T = m⟨v²⟩/2 (d = 2) from the mean square speed ``v2`` = ⟨v²⟩."""
+    return 0.5 * mass * v2
+
+
+def kurtosis(v2, v4):
+    """a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) from the means ``v2`` = ⟨v²⟩ and ``v4`` = ⟨v⁴⟩."""
+    return v4 / (2.0 * v2**2) - 1.0
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Sums:
+    """Running sums over the samples of T, T0 = γ0 T, T_mix = (N T + N0 T0)/(N + N0) and the
+    gas kurtosis a2."""
+
+    samples: jax.Array
+    T: jax.Array
+    T0: jax.Array
+    Tmix: jax.Array
+    a2: jax.Array
+
+    @classmethod
+    def zero(cls, dtype=None) -> Sums:
+        return cls(*(jnp.zeros((), dtype) for _ in range(5)))
+
+    def record(self, means, mass_ratio, particles, tracers) -> Sums:
+        """Add one sample from ``means`` = (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers)."""
+        T, a2 = temperature(means[0]), kurtosis(means[0], means[1])
+        T0 = temperature(means[2], mass_ratio)
+        return Sums(
+            samples=self.samples + 1,
+            T=self.T + T,
+            T0=self.T0 + T0,
+            Tmix=self.Tmix + (particles * T + tracers * T0) / (particles + tracers),
+            a2=self.a2 + a2,
+        )
+
+
+def mean_free_time(phi):
+    """τ = 1/ν_c, ν_c = √(2π) χ n σ v0 (the Enskog collision frequency of a gas disk), in the
+    simulations' units σ = m = 1 and v0 = √(2T/m) = 1 (the predicted HSS temperature T = 1/2)."""
+    return 1.0 / (math.sqrt(2.0 * math.pi) * gas.chi(phi) * gas.reduced_density(phi))
+
+
+def fit_D0(lag_times, msd: MSD, grid: LagGrid, tracers, *, T, mass_ratio, n_sigma2, fit_from=0.2):
+    """MSD curves per tracer group (summed over leading replica axes) and D0* from a straight-line
+    fit of MSD(t) on t ∈ [fit_from·t_max, t_max] (Eq. 5.2b: D_tracer = slope/2d), reduced like
+    the theory: D0* = (m0²ν/ρT) D0 with D0 = ρ D_tracer/m0 (Eq. 5.2), ν = nσ√(2T/m), i.e.
+    D0* = μ n σ √(2T) D_tracer/T (m = σ = 1). Returns (D0*, its standard error over groups and
+    replicas, lag times, mean MSD, MSD per group and replica)."""
+    L = len(grid.lags)
+    count = np.asarray(msd.count).reshape(-1, L)
+    # back to (replicas, N0, L), contiguous, so that the group sums add in tracer order
+    per = np.ascontiguousarray(np.swapaxes(np.asarray(msd.sum).reshape(-1, L, tracers), 1, 2))
+    per_group = per.reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
+    per_group = per_group / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
+    per_group = per_group.reshape(-1, L)  # (replicas*groups, L)
+    valid = count.min(axis=0) > 0
+    window = valid & (lag_times >= fit_from * lag_times[valid].max())
+    slopes = np.polyfit(lag_times[window], per_group[:, window].T, 1)[0]
+    d0 = slopes * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T / 4.0)
+    err = float(np.std(d0, ddof=1) / math.sqrt(d0.size)) if d0.size > 1 else float("nan")
+    curves = per_group[:, valid]
+    return float(np.mean(d0)), err, lag_times[valid], curves.mean(axis=0), curves
+
+
+def common_observables(s, config, tick, fit_from=0.2) -> dict:
+    """What every simulator's ``measure`` reads alike from a state (one replica, or leading
+    batch axes reduced over): D0* ± error from the MSD (:func:`fit_D0`; ``tick`` is the time
+    between observations), T, γ0 = T0/T, Δ* = Δ/√(2T), a2, the observed time, the MSD
+    curves."""
+    samples = np.sum(s.sums.samples)
+    T = float(np.sum(s.sums.T) / samples)
+    D0, D0_err, lags, msd, msd_groups = fit_D0(
+        np.asarray(config.lags) * float(np.ravel(tick)[0]),
+        s.msd,
+        config,
+        config.tracers,
+        T=T,
+        mass_ratio=float(np.ravel(s.model.mass_ratio)[0]),
+        n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
+        fit_from=fit_from,
+    )
+    return dict(
+        D0=D0,
+        D0_err=D0_err,
+        T=T,
+        gamma0=float(np.sum(s.sums.T0) / samples) / T,
+        delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
+        a2=float(np.sum(s.sums.a2) / samples),
+        time=float(np.ravel(s.time)[0]),
+        lags=lags,
+        msd=msd,
+        msd_groups=msd_groups,
+    )
