@@ -653,7 +653,8 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     """Tracer MSD at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8. Left (log–log): the MSD,
     the ballistic line ⟨v0²⟩t² (dotted) and the final diffusive line 4Dt (dashed, from the
     fitted D0*). Right: the local slope D(t) = (1/4) d⟨Δr²⟩/dt over the final D, with its
-    standard-error band over tracer groups × replicas (:func:`jaxgran.msd.local_slope`). If
+    standard-error band over tracer groups × replicas (:func:`jaxgran.msd.local_slope`), and
+    for MD the Green–Kubo D(t) = ½∫₀^t ⟨v0(0)·v0(s)⟩ds over the final D (dotted). If
     ``transient``, the two-regime test of :func:`jaxgran.msd.two_regimes` (D on 2τ–10τ against
     the final window of the D0* fit, distinct beyond 3σ) goes into the CSV and the legend."""
     from . import msd as regimes
@@ -693,6 +694,12 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
             dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, D_local=s, D_local_err=e)
             for ti, s, e in zip(mid, slope, err)
         ]  # fmt: skip
+        if "D0_green_kubo_t" in r:  # MD: the VACF's integral, in the units of D
+            gk = np.asarray(r["D0_green_kubo_t"]) * D / r["D0"]
+            bx.semilogx(r["vacf_lags"] / tau, gk / D, ":", color=color, lw=1.2)
+            rows += [dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, t=ti, vacf=c,
+                          D_green_kubo=g)
+                     for ti, c, g in zip(r["vacf_lags"], r["vacf"], gk)]  # fmt: skip
     ax.set_xlabel(r"$t$ (units $\sigma\sqrt{m/2T}$)")
     ax.set_ylabel("MSD")
     ax.set_title(title, fontsize=10)
@@ -703,7 +710,7 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     if transient:
         bx.axvspan(2, 10, color="0.9", zorder=0, label="transient window")
     bx.set_xlabel(r"$t/\tau$")
-    bx.set_ylabel(r"local slope $D(t)/D$ (final)")
+    bx.set_ylabel(r"local slope $D(t)/D$ (final); dotted: Green–Kubo")
     bx.set_ylim(0.0, 1.6)
     bx.legend(fontsize=8)
     columns = list(dict.fromkeys(k for r in rows for k in r))

@@ -3,6 +3,7 @@ properties against the theory, determinism, vmap, checkpoint/resume, bad input."
 
 import dataclasses
 import json
+import math
 
 import jax
 import jax.numpy as jnp
@@ -358,3 +359,44 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     curve, local = msd[msd.msd.notna()], msd[msd.D_local.notna()]
     assert sorted(msd.alpha.unique()) == [0.2, 0.5, 0.8] and (curve.msd > 0).all()
     assert len(local) == len(curve) - 3 * 4  # the local slope: 5-lag windows, per alpha
+    gk = msd[msd.D_green_kubo.notna()]
+    assert len(gk) == len(curve) and np.isfinite(gk.vacf).all()
+
+
+def test_green_kubo_of_an_elastic_gas_equals_the_msd_diffusion():
+    """Elastic hard disks (40 tracers identical to the gas): the Green–Kubo D0*(t), the VACF's
+    running integral, averaged over the MSD fit's window (d MSD/dt = 4 D_GK(t): the fitted slope
+    averages it there), equals the MSD's D0* within 3 standard errors of their difference over
+    replicas (the two come from the same trajectories)."""
+    p = at(0.2, alpha=1.0)
+    kw = dict(particles=400, tracers=40, replicas=4, collision_times=60, equilibration=5, key=3)
+    (r,), state, config = md.run(p, **kw)
+    assert r["vacf_lags"][0] > 0 and r["vacf"][0] > 0.5 * 2 * r["T"]  # C(t) ≈ ⟨v²⟩ e^(−t/τ_v)
+    assert abs(r["vacf"][-1]) < 0.05 * r["vacf"][0]  # decorrelated at the longest lag
+    window = r["vacf_lags"] >= 0.2 * r["vacf_lags"].max()  # fit_D0's default window
+    diff = []
+    for k in range(kw["replicas"]):
+        rk = md.measure(jax.tree_util.tree_map(lambda x, k=k: x[0, k], state), config)
+        diff.append(np.mean(rk["D0_green_kubo_t"][window]) - rk["D0"])
+    mean_gk = np.mean(r["D0_green_kubo_t"][window])
+    assert abs(mean_gk - r["D0"]) < 3 * np.std(diff, ddof=1) / math.sqrt(len(diff))
+    assert abs(mean_gk / r["theory_D0"] - 1) < 0.2
+
+
+def test_green_kubo_integrates_a_known_vacf():
+    """green_kubo on an exponential VACF v² e^(−t/τ) sampled on a log lag grid: D → v²τ/2
+    (d = 2), reduced like D0*."""
+    from jaxgran.sim import observables as obs
+
+    grid = obs.LagGrid(lags=obs.log_lags(2000), origin_every=10, groups=2)
+    lag_t = np.asarray(grid.lags) * 0.01
+    v2, tau, tracers = 1.3, 0.7, 4
+    curve = v2 * np.exp(-lag_t / tau)
+    sums = np.repeat(curve[:, None], tracers, 1) * 3.0  # three origins at every lag
+    vacf = obs.VACF(None, None, sums, np.full(len(lag_t), 3.0))
+    d0, err, t, c, running = obs.green_kubo(lag_t, vacf, grid, tracers, v2=v2, T=0.5,
+                                            mass_ratio=1.0, n_sigma2=1.0)  # fmt: skip
+    np.testing.assert_allclose(c, curve, rtol=1e-12)
+    # (trapezoids on the log grid: ~1e-3 off at spacings up to 0.1 τ around t ~ τ)
+    np.testing.assert_allclose(d0, v2 * tau / 2 * math.sqrt(2 * 0.5) / 0.5, rtol=5e-3)
+    assert err == 0.0 and np.all(np.diff(running) >= 0)

@@ -74,6 +74,12 @@ class MSD:
     sum: jax.Array  # (L, N0) rows: lags (the scatter of record needs no transpose)
     count: jax.Array  # (L,) origins summed per lag
 
+    @staticmethod
+    def pair(x, x0):
+        """|x − x0|², written out: XLA's CPU sum over an axis of length 2 is a loop."""
+        d = x - x0
+        return d[..., 0] ** 2 + d[..., 1] ** 2
+
     @classmethod
     def empty(cls, grid: LagGrid, tracers, dtype=None) -> MSD:
         K, L = grid.origins, len(grid.lags)
@@ -98,15 +104,37 @@ class MSD:
         m, lag_index = jnp.asarray(grid.matches)[k % e].T  # (S,)
         sel = (slot - m) % K
         ok = (m >= 0) & (origin_step[sel] == k - (k % e + m * e)) & (origin_step[sel] >= 0)
-        d = r[None] - origin_r[sel]
-        d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (S, N0); written out: summing an axis of 2 is slow
+        d2 = self.pair(r[None], origin_r[sel])  # (S, N0)
         row = jnp.where(ok, lag_index, len(grid.lags))  # out of bounds: dropped
-        return MSD(
+        return type(self)(
             origin_r=origin_r,
             origin_step=origin_step,
             sum=self.sum.at[row].add(d2, mode="drop"),
             count=self.count.at[row].add(jnp.ones_like(row, self.count.dtype), mode="drop"),
         )
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class VACF(MSD):
+    """The tracer velocity autocorrelation on the same lag grid: Σ v(t0 + lag)·v(t0) over the
+    origins, per lag and tracer (:meth:`MSD.record` with the velocities)."""
+
+    @staticmethod
+    def pair(x, x0):
+        return x[..., 0] * x0[..., 0] + x[..., 1] * x0[..., 1]
+
+
+def per_group(sums, count, grid: LagGrid, tracers):
+    """(replicas·groups, L) means per tracer group of lag sums ``sums`` (…, L, N0) with their
+    ``count`` (…, L) of origins, leading replica axes flattened."""
+    L = len(grid.lags)
+    count = np.asarray(count).reshape(-1, L)
+    # back to (replicas, N0, L), contiguous, so that the group sums add in tracer order
+    per = np.ascontiguousarray(np.swapaxes(np.asarray(sums).reshape(-1, L, tracers), 1, 2))
+    groups = per.reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
+    groups = groups / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
+    return groups.reshape(-1, L), count.min(axis=0) > 0
 
 
 def temperature(v2, mass=1.0):
@@ -154,20 +182,39 @@ def mean_free_time(phi):
     return 1.0 / (math.sqrt(2.0 * math.pi) * gas.chi(phi) * gas.reduced_density(phi))
 
 
+def per_group_of(lagged: MSD, grid: LagGrid, tracers):
+    return per_group(lagged.sum, lagged.count, grid, tracers)
+
+
+def green_kubo(lag_times, vacf: VACF, grid: LagGrid, tracers, *, v2, T, mass_ratio, n_sigma2):
+    """The Green–Kubo D_tracer(t) = (1/d) ∫₀^t ⟨v0(0)·v0(s)⟩ ds (d = 2, trapezoids on the lag
+    grid from C(0) = ⟨v0²⟩ = ``v2``), reduced like :func:`fit_D0`'s D0*, per tracer group.
+    Returns (D0* at the longest lag, its standard error, lag times, mean VACF, mean D0*(t))."""
+    curves, valid = per_group_of(vacf, grid, tracers)
+    t = np.concatenate([[0.0], lag_times[valid]])
+    c = np.concatenate([np.full((curves.shape[0], 1), v2), curves[:, valid]], axis=1)
+    running = (
+        np.concatenate(
+            [
+                np.zeros((c.shape[0], 1)),
+                np.cumsum(0.5 * (c[:, 1:] + c[:, :-1]) * np.diff(t), axis=1),
+            ],
+            axis=1,
+        )
+        / 2.0
+    )
+    d0 = running[:, 1:] * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T)
+    err = float(np.std(d0[:, -1], ddof=1) / math.sqrt(len(d0))) if len(d0) > 1 else float("nan")
+    return float(np.mean(d0[:, -1])), err, t[1:], c[:, 1:].mean(axis=0), d0.mean(axis=0)
+
+
 def fit_D0(lag_times, msd: MSD, grid: LagGrid, tracers, *, T, mass_ratio, n_sigma2, fit_from=0.2):
     """MSD curves per tracer group (summed over leading replica axes) and D0* from a straight-line
     fit of MSD(t) on t ∈ [fit_from·t_max, t_max] (Eq. 5.2b: D_tracer = slope/2d), reduced like
     the theory: D0* = (m0²ν/ρT) D0 with D0 = ρ D_tracer/m0 (Eq. 5.2), ν = nσ√(2T/m), i.e.
     D0* = μ n σ √(2T) D_tracer/T (m = σ = 1). Returns (D0*, its standard error over groups and
     replicas, lag times, mean MSD, MSD per group and replica)."""
-    L = len(grid.lags)
-    count = np.asarray(msd.count).reshape(-1, L)
-    # back to (replicas, N0, L), contiguous, so that the group sums add in tracer order
-    per = np.ascontiguousarray(np.swapaxes(np.asarray(msd.sum).reshape(-1, L, tracers), 1, 2))
-    per_group = per.reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
-    per_group = per_group / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
-    per_group = per_group.reshape(-1, L)  # (replicas*groups, L)
-    valid = count.min(axis=0) > 0
+    per_group, valid = per_group_of(msd, grid, tracers)
     window = valid & (lag_times >= fit_from * lag_times[valid].max())
     slopes = np.polyfit(lag_times[window], per_group[:, window].T, 1)[0]
     d0 = slopes * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T / 4.0)

@@ -55,7 +55,7 @@ from ... import gas
 from ...params import Params
 from .. import driver
 from ..driver import Simulator, check_engine, results
-from ..observables import common_observables
+from ..observables import common_observables, green_kubo
 from . import jax_engine
 from .jax_engine import step
 from .state import (
@@ -114,10 +114,18 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     the gas and tracer temperatures, a2, collision counts and frequency (with the Enskog value
     √(2π) χ n σ √(2T/m) at the measured T), and the reduced pressure
     p* = P/(n_tot T_mix) = 1 + W/(2 t P T_mix) from the virial W = Σ r_ij·Δp_i (d = 2,
-    n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*)."""
+    n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*); and the tracer
+    VACF ⟨v0(0)·v0(t)⟩ (``vacf`` on ``vacf_lags``) with its Green–Kubo D0*(t) = (1/2)∫₀^t VACF,
+    reduced as D0* (``D0_green_kubo_t``; ``D0_green_kubo`` ± error at the longest lag)."""
     s = jax.device_get(s)
     common = common_observables(s, config, s.model.dt_sample, fit_from)
     T, n = common["T"], float(np.ravel(s.model.n_sigma2)[0])
+    mu = float(np.ravel(s.model.mass_ratio)[0])
+    lag_times = np.asarray(config.lags) * float(np.ravel(s.model.dt_sample)[0])
+    gk, gk_err, vacf_lags, vacf, gk_t = green_kubo(
+        lag_times, s.vacf, config, config.tracers, v2=2 * common["gamma0"] * T / mu, T=T,
+        mass_ratio=mu, n_sigma2=n,
+    )  # fmt: skip
     Tmix = float(np.sum(s.sums.Tmix) / np.sum(s.sums.samples))
     t_total = float(np.sum(s.time))
     ta = s.tally
@@ -133,6 +141,11 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         collision_frequency=2.0 * gg / (config.particles * t_total),
         enskog_frequency=SQRT_2PI * float(gas.chi(gas.solid_fraction(n))) * n * math.sqrt(2 * T),
         p_star=1.0 + float(np.sum(ta.virial)) / (2.0 * t_total * config.total * Tmix),
+        D0_green_kubo=gk,
+        D0_green_kubo_err=gk_err,
+        vacf_lags=vacf_lags,
+        vacf=vacf,
+        D0_green_kubo_t=gk_t,
         overflow=int(np.sum(s.health.overflow)),
         stalls=int(np.sum(s.health.stalls)),
     )

@@ -247,16 +247,17 @@ def observe(s: State, config: Config, t) -> State:
     rt = r[N:] + v[N:] * (t - t_ref[N:])[:, None] + s.model.box * s.particles.image[N:]
     v2 = v[:, 0] ** 2 + v[:, 1] ** 2
     means = jnp.stack([jnp.mean(v2[:N]), jnp.mean(v2[:N] ** 2), jnp.mean(v2[N:])])
-    return record(s, config, rt, means)
+    return record(s, config, jnp.concatenate([rt, v[N:]], axis=1), means)
 
 
-def record(s: State, config: Config, rt, means) -> State:
-    """Add one sample, the tracers' unwrapped positions ``rt`` (N0, 2) and ``means`` =
-    (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers), to the MSD and the running sums (both
-    engines)."""
+def record(s: State, config: Config, tracers, means) -> State:
+    """Add one sample, the tracers' unwrapped positions and velocities ``tracers`` (N0, 4) and
+    ``means`` = (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers), to the MSD, the VACF and the
+    running sums (both engines)."""
     return dataclasses.replace(
         s,
-        msd=s.msd.record(s.tick, rt, config),
+        msd=s.msd.record(s.tick, tracers[:, :2], config),
+        vacf=s.vacf.record(s.tick, tracers[:, 2:], config),
         tick=s.tick + 1,
         sums=s.sums.record(means, s.model.mass_ratio, config.particles, config.tracers),
     )

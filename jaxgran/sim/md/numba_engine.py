@@ -22,7 +22,7 @@ event at a time without padding:
 - the nearest image is a comparison (|dx| ≤ L always, so it equals dx − L·rint(dx/L)).
 
 At the end of each sampling interval the loop records what the observables need, the tracers'
-unwrapped positions and the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers), which
+unwrapped positions and velocities and the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers), which
 :func:`.jax_engine.record` adds to the MSD and the running sums (in JAX, for both engines);
 after the last interval it synchronises the clocks as :func:`.jax_engine.sync` does.
 
@@ -251,7 +251,8 @@ def _event(s, g, t_stop):
 
 @_jit
 def _record(s, g, t, rt, means):
-    """The tracers' unwrapped positions and ⟨v²⟩ (gas), ⟨v⁴⟩ (gas), ⟨v²⟩ (tracers) at time t."""
+    """The tracers' unwrapped positions and velocities ``rt`` (N0, 4) and ⟨v²⟩ (gas), ⟨v⁴⟩ (gas),
+    ⟨v²⟩ (tracers) at time t."""
     C, N, N0, slots = s.members.shape[1], g.N, rt.shape[0], s.slots
     s2g = s4g = s2t = 0.0
     for p in range(N + N0):
@@ -265,6 +266,7 @@ def _record(s, g, t, rt, means):
         for d in range(2):
             r = slots[c, sp, d] + slots[c, sp, 2 + d] * (t - slots[c, sp, 4])
             rt[p - N, d] = r + g.L * s.image[p, d]
+            rt[p - N, 2 + d] = slots[c, sp, 2 + d]
     means[0], means[1], means[2] = s2g / N, s4g / N, s2t / N0
 
 
@@ -343,7 +345,7 @@ def _run(s, config, n_samples):
     """Run ``n_samples`` sampling intervals of the flat batch of states ``s`` (NumPy arrays with
     one leading replica axis), updating its particle and event arrays in place and synchronising
     their clocks. Returns the new tallies (``tally``, ``health`` fields, ``clock``) and the
-    records: rt (R, n_samples, N0, 2), means (R, n_samples, 3)."""
+    records: rt (R, n_samples, N0, 4: positions, velocities), means (R, n_samples, 3)."""
     R, m, P = s.clock.shape[0], s.model, s.particles.cell.shape[1]
     dtype = s.particles.slots.dtype
     tree = 2 ** int(np.ceil(np.log2(s.events.time.shape[1])))
@@ -362,7 +364,7 @@ def _run(s, config, n_samples):
         tally=tally,
         scalars=scalars,
     )
-    rt = np.zeros((R, n_samples, config.tracers, 2), dtype)
+    rt = np.zeros((R, n_samples, config.tracers, 4), dtype)
     means = np.zeros((R, n_samples, 3), dtype)
     _replicas(work, config.particles, config.grid, m.box, m.cell, neighbours(config.grid),
               m.contact, m.alpha_pair, m.delta_pair, m.mass_ratio, m.dt_sample,

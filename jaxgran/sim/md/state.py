@@ -13,7 +13,7 @@ import numpy as np
 from ... import gas, tracer
 from ...checks import check_params, require
 from ...params import Params
-from ..observables import MSD, LagGrid, Sums, default_groups, log_lags, mean_free_time
+from ..observables import MSD, VACF, LagGrid, Sums, default_groups, log_lags, mean_free_time
 
 COLLISION, CROSS_X, CROSS_Y = 0, 1, 2
 _DX = np.array([-1, 0, 1] * 3)
@@ -122,6 +122,7 @@ class State:
     tally: Tally
     health: Health
     msd: MSD
+    vacf: VACF
     sums: Sums
 
 
@@ -290,7 +291,8 @@ def _build(m: Model, config: Config, r, v) -> State:
     events = Events(ev_time, kind, partner, pcount, blocks.min(axis=1), arg.astype(jnp.int32))
     z = jnp.zeros((), jnp.int32)
     health = Health(overflow=jnp.sum(rank >= C, dtype=jnp.int32), stalls=z)
-    s = State(m, particles, events, jnp.zeros((), r.dtype), None, None, None, health, None, None)
+    s = State(m, particles, events, jnp.zeros((), r.dtype), None, None, None, health, None, None,
+              None)  # fmt: skip
     return fresh(s, config)
 
 
@@ -319,6 +321,7 @@ def fresh(s: State, config: Config) -> State:
         tick=z,
         tally=Tally(z, z, z, z, z, zero),
         msd=MSD.empty(config, config.tracers, dtype),
+        vacf=VACF.empty(config, config.tracers, dtype),
         sums=Sums.zero(dtype),
     )
 
