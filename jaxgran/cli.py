@@ -281,10 +281,10 @@ def _simulate(args, module, label, **options):
     print(
         f"{label}  α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
         f"λ={p.lam:g} nσ²={args.density:g}  N={args.particles} N0={args.tracers} "
-        f"replicas={args.replicas}"
+        f"replicas={args.replicas} engine={r['engine']}"
     )
     for key, value in r.items():
-        if np.ndim(value) == 0:  # the histograms (c2_bins, density_*) only in --json
+        if np.ndim(value) == 0 and key != "engine":  # the histograms etc. only in --json
             print(f"  {key:<20}{value:>+22.12g}")
 
 

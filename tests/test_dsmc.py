@@ -383,7 +383,7 @@ def test_dsmc_cli_json_and_seed():
         "collisions_per_s",
         "startup_s",
     }
-    assert keys <= set(r) and r["collisions"] > 1000
+    assert keys <= set(r) and r["collisions"] > 1000 and r["engine"] == "numba"
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
     p = jg.Params(alpha=0.8, size_ratio=1.5, mass_ratio=2.0, lam=2.0, phi=jg.solid_fraction(0.2))
     np.testing.assert_allclose(r["theory_D0"], jg.D0(p), rtol=1e-12)

@@ -212,18 +212,18 @@ def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
                      f"{now - t0:.1f} s, {phase}   ")  # fmt: skip
 
 
-def results(state, points, n_points, measure, timing: Timing, extra=None):
+def results(state, points, n_points, measure, timing: Timing, engine, extra=None):
     """Per point: ``measure(state of the point)`` plus ``theory_D0`` (first Sonine, Eq. 4.4),
-    ``extra(point)``, and the run's timing: ``wall_s`` (the whole run), ``startup_s``
-    (compilation or cache load and equilibration) and ``collisions_per_s`` (every point and
-    replica's collisions over the sampling phase's wall time)."""
+    ``extra(point)``, the ``engine`` and the run's timing: ``wall_s`` (the whole run),
+    ``startup_s`` (compilation or cache load and equilibration) and ``collisions_per_s`` (every
+    point and replica's collisions over the sampling phase's wall time)."""
     from ..transport import D0
 
     out = []
     for si, pi in per_point(state, points, n_points):
         r = measure(si)
         r.update(theory_D0=float(D0(pi)), **(extra(pi) if extra else {}))
-        r.update(wall_s=timing.wall_s, startup_s=timing.startup_s,
+        r.update(engine=engine, wall_s=timing.wall_s, startup_s=timing.startup_s,
                  collisions_per_s=timing.collisions_per_s)  # fmt: skip
         out.append(r)
     return out

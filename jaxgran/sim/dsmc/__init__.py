@@ -165,5 +165,5 @@ def run(
         collision_times=collision_times, chunk_collisions=chunk_collisions,
         checkpoint=checkpoint, resume=resume, lags=lags, progress=progress,
     )  # fmt: skip
-    out = results(state, points, n_points, lambda si: measure(si, config), timing)
+    out = results(state, points, n_points, lambda si: measure(si, config), timing, engine)
     return out, state, config

@@ -217,5 +217,5 @@ def run(
             theory_delta_star=float(ds),  # Eq. 1.17
         )
 
-    out = results(state, points, n_points, lambda si: measure(si, config), timing, theory)
+    out = results(state, points, n_points, lambda si: measure(si, config), timing, engine, theory)
     return out, state, config
