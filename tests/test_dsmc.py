@@ -99,59 +99,65 @@ def test_kick_mode_conserves_total_momentum(engine):
     np.testing.assert_allclose(total(s), total(s0), atol=1e-11)
 
 
-@pytest.mark.parametrize("kick", [False, True])
-def test_same_candidates_as_a_sequential_loop(kick):
-    """The parallel rounds give exactly the result of processing the slots one by one."""
+def long_step(kick, carry, key):
+    """One long step (dt = τ) of few particles, so that many candidates share a particle and
+    need several chunks: the initial state, config, the JAX rounds' (velocities, tally, carry),
+    the majorants, the candidate counts and the step's candidates (kind, a, b, u) in slot
+    order."""
     p = dilute(alpha=0.7, mass_ratio=2.0, lam=1.5)
-    # a long step (dt = tau) on few particles: many candidates share a particle, and the
-    # candidates need several chunks
     cfg = dsmc.make_config(
         p, particles=40, tracers=1 if kick else 8, kick=kick, max_lag=10, steps_per_collision=1
     )
     cfg = dataclasses.replace(cfg, width_gg=16, width_tg=4)
     s = dsmc.init(p, cfg, jax.random.PRNGKey(5))
-    s = dataclasses.replace(s, carry=jnp.array([0.7, 0.2]))
-    key = jax.random.PRNGKey(6)
-    vel, tally, carry = jax_engine._collide_all(s, cfg, key)
-    # the same draws, processed one by one in numpy
-    m, N, Kg, Kt = s.model, cfg.particles, cfg.width_gg, cfg.width_tg
-    V = np.array(s.vel)
-    bound = np.sqrt(np.asarray(s.particles.speed2_bound))
-    w, w0 = 2 * bound[0] + 2 * float(m.delta), bound[1] + bound[0] + 2 * float(m.delta0)
-    expected = np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]) + [0.7, 0.2]
-    n = np.floor(expected)
-    hits = [0, 0]
+    s = dataclasses.replace(s, carry=jnp.array(carry))
+    key = jax.random.PRNGKey(key)
+    rounds = jax_engine._collide_all(s, cfg, key)
+    m, Kg, Kt = s.model, cfg.width_gg, cfg.width_tg
+    w, w0 = map(float, jax_engine._majorants(s))
+    n = np.floor(np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]) + carry)
+    candidates = []
     for c in range(int(max(np.ceil(n[0] / Kg), np.ceil(n[1] / Kt)))):
         a, b, u = map(np.asarray, jax_engine._draw(jax.random.fold_in(key, c), cfg))
         for k in range(Kg + Kt):
             kind, index = (0, c * Kg + k) if k < Kg else (1, c * Kt + k - Kg)
-            if index >= n[kind]:
-                continue
-            g = V[a[k]] - V[b[k]]
-            speed = np.sqrt(g @ g)
-            r = u[k] * (w if kind == 0 else w0)
-            if not r < speed:
-                continue
-            sig = np.asarray(jax_engine._unit_vector(g, speed, 2 * r / speed - 1))
-            if kind == 0:
-                new = collide_gas(V[a[k]], V[b[k]], sig, float(m.alpha), float(m.delta))
-            else:
-                new = collide_tracer(
-                    V[a[k]],
-                    V[b[k]],
-                    sig,
-                    float(m.alpha0),
-                    float(m.delta0),
-                    float(m.M),
-                    float(m.M0),
-                )
-                new = new if kick else (new[0], V[b[k]])
-            V[a[k]], V[b[k]] = map(np.asarray, new)
-            hits[kind] += 1
-    assert n[0] > Kg  # several chunks
+            if index < n[kind]:
+                candidates.append((kind, a[k], b[k], u[k]))
+    return s, cfg, rounds, (w, w0), n, candidates
+
+
+@pytest.mark.parametrize("kick", [False, True])
+def test_same_candidates_as_a_sequential_loop(kick):
+    """The parallel rounds give exactly the result of processing the slots one by one."""
+    s, cfg, (vel, tally, carry), (w, w0), n, candidates = long_step(kick, (0.7, 0.2), 6)
+    # the same draws, processed one by one in numpy
+    m, N = s.model, cfg.particles
+    bound = np.sqrt(np.asarray(s.particles.speed2_bound))
+    majorants = 2 * bound[0] + 2 * float(m.delta), bound[1] + bound[0] + 2 * float(m.delta0)
+    np.testing.assert_allclose((w, w0), majorants, rtol=1e-15)
+    V = np.array(s.vel)
+    hits = [0, 0]
+    for kind, a, b, u in candidates:
+        g = V[a] - V[b]
+        speed = np.sqrt(g @ g)
+        r = u * (w if kind == 0 else w0)
+        if not r < speed:
+            continue
+        sig = np.asarray(jax_engine._unit_vector(g, speed, 2 * r / speed - 1))
+        if kind == 0:
+            new = collide_gas(V[a], V[b], sig, float(m.alpha), float(m.delta))
+        else:
+            new = collide_tracer(
+                V[a], V[b], sig, float(m.alpha0), float(m.delta0), float(m.M), float(m.M0)
+            )
+            new = new if kick else (new[0], V[b])
+        V[a], V[b] = map(np.asarray, new)
+        hits[kind] += 1
+    assert n[0] > cfg.width_gg  # several chunks
     assert hits[0] > 3 and hits[1] > (0 if kick else 3)
     assert (hits[0], hits[1]) == (int(tally.gg), int(tally.tg))
     np.testing.assert_allclose(vel, V, rtol=1e-13, atol=1e-14)
+    expected = np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]) + [0.7, 0.2]
     np.testing.assert_allclose(carry, expected - n, rtol=1e-12)
     # the running moments (Σ|v|², Σ|v|⁴ of the gas, Σ|v|² of the tracers) follow the velocities
     v2, v2_0 = np.sum(V**2, 1), np.sum(np.asarray(s.vel) ** 2, 1)
@@ -169,33 +175,19 @@ def test_numba_candidate_kernel_equals_the_jax_rounds(kick):
     numbers, so whole runs are compared statistically (below)."""
     from jaxgran.sim.dsmc import numba_engine
 
-    p = dilute(alpha=0.7, mass_ratio=2.0, lam=1.5)
-    cfg = dsmc.make_config(
-        p, particles=40, tracers=1 if kick else 8, kick=kick, max_lag=10, steps_per_collision=1
-    )
-    cfg = dataclasses.replace(cfg, width_gg=16, width_tg=4)
-    s = dsmc.init(p, cfg, jax.random.PRNGKey(5))
-    key = jax.random.PRNGKey(7)
-    vel, tally, _ = jax_engine._collide_all(s, cfg, key)
-    m, N, Kg, Kt = s.model, cfg.particles, cfg.width_gg, cfg.width_tg
+    s, cfg, (vel, tally, _), (w, w0), _, candidates = long_step(kick, (0.0, 0.0), 7)
+    m, N = s.model, cfg.particles
     V, acc, hits, bad = np.array(s.vel), np.zeros(5), [0, 0], 0
-    w, w0 = map(float, jax_engine._majorants(s))
-    n = np.floor(np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]))
-    for c in range(int(max(np.ceil(n[0] / Kg), np.ceil(n[1] / Kt)))):
-        a, b, u = map(np.asarray, jax_engine._draw(jax.random.fold_in(key, c), cfg))
-        for k in range(Kg + Kt):
-            kind, index = (0, c * Kg + k) if k < Kg else (1, c * Kt + k - Kg)
-            if index >= n[kind]:
-                continue
-            maj = w if kind == 0 else w0
-            coefs = (
-                (float(m.alpha), float(m.delta), 0.5, 0.5)
-                if kind == 0
-                else (float(m.alpha0), float(m.delta0), float(m.M), float(m.M0) * kick)
-            )
-            out = numba_engine._candidate(V, a[k], b[k], u[k] * maj, maj, *coefs, N, acc)
-            hits[kind] += out & 1
-            bad += out >> 1
+    for kind, a, b, u in candidates:
+        maj = w if kind == 0 else w0
+        coefs = (
+            (float(m.alpha), float(m.delta), 0.5, 0.5)
+            if kind == 0
+            else (float(m.alpha0), float(m.delta0), float(m.M), float(m.M0) * kick)
+        )
+        out = numba_engine._candidate(V, a, b, u * maj, maj, *coefs, N, acc)
+        hits[kind] += out & 1
+        bad += out >> 1
     assert hits[0] > 3 and hits[1] > 0
     assert (hits[0], hits[1], bad) == (int(tally.gg), int(tally.tg), int(tally.bad))
     np.testing.assert_allclose(V, np.asarray(vel), rtol=1e-12, atol=1e-14)

@@ -6,6 +6,7 @@ sampling, timing and results. It knows a simulator only through a :class:`Simula
 from __future__ import annotations
 
 import functools
+import importlib
 import math
 import os
 import sys
@@ -24,13 +25,29 @@ from . import checkpoint as ckpt
 COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 
+def flatten_batch(s, batch, convert=jnp.asarray):
+    """The leaves of ``s``, ``convert``ed (e.g. to host arrays), with their leading ``batch``
+    axes flattened into one."""
+
+    def flat(x):
+        x = convert(x)
+        return x.reshape((-1,) + x.shape[len(batch) :])
+
+    return jax.tree_util.tree_map(flat, s)
+
+
+def unflatten_batch(s, batch, convert=lambda x: x):
+    """:func:`flatten_batch` undone: the leading axis of every leaf back to ``batch``."""
+    return jax.tree_util.tree_map(lambda x: convert(x.reshape(batch + x.shape[1:])), s)
+
+
 def lockstep(run, s, batch):
     """``run`` (a function of states with one batch axis) applied to ``s``, whose leading axes
     ``batch`` (replicas, parameter points) are flattened into one. With several local devices
     (e.g. ``--xla_force_host_platform_device_count``, which the CLI sets to the CPU count) and a
     batch they divide, each device runs its share with its own loop (``shard_map``: no
     communication)."""
-    flat = jax.tree_util.tree_map(lambda x: jnp.reshape(x, (-1,) + jnp.shape(x)[len(batch) :]), s)
+    flat = flatten_batch(s, batch)
     devices = jax.local_devices()
     size = math.prod(batch)
     if len(devices) > 1 and size % len(devices) == 0:
@@ -38,7 +55,7 @@ def lockstep(run, s, batch):
         spec = jax.sharding.PartitionSpec("replica")
         # (check_vma off: the replicas' loop conditions reduce over a vmap axis, per device)
         run = jax.shard_map(run, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), run(flat))
+    return unflatten_batch(run(flat), batch)
 
 
 @dataclass(frozen=True)
@@ -64,9 +81,7 @@ def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -
     package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
     provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
     key)`` and ``fresh(s, config)`` of one replica."""
-    import importlib
-
-    module = importlib.import_module(f"{__package__}.{name}.{check_engine(engine)}_engine")
+    module = engine_module(name, engine)
     return Simulator(
         name=name,
         init=lambda q, k: init(q, config, k),
@@ -75,6 +90,12 @@ def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -
         collisions=collisions,
         ticks_per_tau=ticks_per_tau,
     )
+
+
+def engine_module(name, engine):
+    """The module ``jaxgran.sim.<name>.<engine>_engine`` (None: :func:`default_engine`),
+    imported on first use (numba only when asked for)."""
+    return importlib.import_module(f"{__package__}.{name}.{check_engine(engine)}_engine")
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))

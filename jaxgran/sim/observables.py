@@ -125,13 +125,13 @@ class VACF(MSD):
         return x[..., 0] * x0[..., 0] + x[..., 1] * x0[..., 1]
 
 
-def per_group(sums, count, grid: LagGrid, tracers):
-    """(replicas·groups, L) means per tracer group of lag sums ``sums`` (…, L, N0) with their
-    ``count`` (…, L) of origins, leading replica axes flattened."""
+def per_group(lagged: MSD, grid: LagGrid, tracers):
+    """(replicas·groups, L) means per tracer group of the lag sums of ``lagged`` (an MSD or
+    VACF, leading replica axes flattened), and which lags every replica reached."""
     L = len(grid.lags)
-    count = np.asarray(count).reshape(-1, L)
+    count = np.asarray(lagged.count).reshape(-1, L)
     # back to (replicas, N0, L), contiguous, so that the group sums add in tracer order
-    per = np.ascontiguousarray(np.swapaxes(np.asarray(sums).reshape(-1, L, tracers), 1, 2))
+    per = np.ascontiguousarray(np.swapaxes(np.asarray(lagged.sum).reshape(-1, L, tracers), 1, 2))
     groups = per.reshape(-1, grid.groups, tracers // grid.groups, L).sum(2)
     groups = groups / np.maximum(count[:, None, :], 1) / (tracers / grid.groups)
     return groups.reshape(-1, L), count.min(axis=0) > 0
@@ -182,15 +182,11 @@ def mean_free_time(phi):
     return 1.0 / (math.sqrt(2.0 * math.pi) * gas.chi(phi) * gas.reduced_density(phi))
 
 
-def per_group_of(lagged: MSD, grid: LagGrid, tracers):
-    return per_group(lagged.sum, lagged.count, grid, tracers)
-
-
 def green_kubo(lag_times, vacf: VACF, grid: LagGrid, tracers, *, v2, T, mass_ratio, n_sigma2):
     """The Green–Kubo D_tracer(t) = (1/d) ∫₀^t ⟨v0(0)·v0(s)⟩ ds (d = 2, trapezoids on the lag
     grid from C(0) = ⟨v0²⟩ = ``v2``), reduced like :func:`fit_D0`'s D0*, per tracer group.
     Returns (D0* at the longest lag, its standard error, lag times, mean VACF, mean D0*(t))."""
-    curves, valid = per_group_of(vacf, grid, tracers)
+    curves, valid = per_group(vacf, grid, tracers)
     t = np.concatenate([[0.0], lag_times[valid]])
     c = np.concatenate([np.full((curves.shape[0], 1), v2), curves[:, valid]], axis=1)
     running = (
@@ -214,12 +210,12 @@ def fit_D0(lag_times, msd: MSD, grid: LagGrid, tracers, *, T, mass_ratio, n_sigm
     the theory: D0* = (m0²ν/ρT) D0 with D0 = ρ D_tracer/m0 (Eq. 5.2), ν = nσ√(2T/m), i.e.
     D0* = μ n σ √(2T) D_tracer/T (m = σ = 1). Returns (D0*, its standard error over groups and
     replicas, lag times, mean MSD, MSD per group and replica)."""
-    per_group, valid = per_group_of(msd, grid, tracers)
+    groups, valid = per_group(msd, grid, tracers)
     window = valid & (lag_times >= fit_from * lag_times[valid].max())
-    slopes = np.polyfit(lag_times[window], per_group[:, window].T, 1)[0]
+    slopes = np.polyfit(lag_times[window], groups[:, window].T, 1)[0]
     d0 = slopes * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T / 4.0)
     err = float(np.std(d0, ddof=1) / math.sqrt(d0.size)) if d0.size > 1 else float("nan")
-    curves = per_group[:, valid]
+    curves = groups[:, valid]
     return float(np.mean(d0)), err, lag_times[valid], curves.mean(axis=0), curves
 
 

@@ -43,7 +43,6 @@ from ...params import Params
 from .. import driver
 from ..driver import Simulator, check_engine, results
 from ..observables import common_observables
-from . import jax_engine
 from .jax_engine import step
 from .state import BINS, C2_MAX, Config, Model, State, fresh, init, make_config, model
 
@@ -55,11 +54,7 @@ def advance(s: State, config: Config, n_steps, engine="jax") -> State:
     """``n_steps`` steps of states with any leading batch axes (replicas, parameter points).
     ``engine="jax"``: traceable (:func:`jaxgran.sim.dsmc.jax_engine.advance`); ``"numba"``:
     concrete states only, returns a new state (:mod:`.numba_engine`)."""
-    if check_engine(engine) == "jax":
-        return jax_engine.advance(s, config, n_steps)
-    from . import numba_engine
-
-    return numba_engine.advance(s, config, n_steps)
+    return driver.engine_module("dsmc", engine).advance(s, config, n_steps)
 
 
 def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:

@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from ...collisions import impulse
+from ..driver import flatten_batch, unflatten_batch
 from .state import BINS, C2_MAX, Config, State
 
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy")
@@ -245,23 +246,12 @@ def run_in_place(s: State, config: Config, n_steps: int):
               config.matches, config.origin_every, int(n_steps))  # fmt: skip
 
 
-def _flat(s, batch, copy=False):
-    """The leaves of ``s`` (with leading ``batch`` axes) as host arrays with one leading axis."""
-    as_array = np.array if copy else np.asarray
-
-    def flat(x):
-        x = as_array(x)
-        return x.reshape((-1,) + x.shape[len(batch) :])
-
-    return jax.tree_util.tree_map(flat, s)
-
-
 def advance(s: State, config: Config, n_steps: int) -> State:
     """``n_steps`` steps of a concrete state with any leading batch axes (not modified)."""
     batch = s.step.shape
-    flat = _flat(s, batch, copy=True)
+    flat = flatten_batch(s, batch, np.array)  # a copy
     run_in_place(flat, config, n_steps)
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x.reshape(batch + x.shape[1:])), flat)
+    return unflatten_batch(flat, batch, jnp.asarray)
 
 
 def chunked(config: Config):
@@ -272,12 +262,12 @@ def chunked(config: Config):
 
     def advance_chunk(s, n):
         batch = s.step.shape
-        flat = _flat(s, batch)
+        flat = flatten_batch(s, batch, np.asarray)
         work = spare.pop() if spare else jax.tree_util.tree_map(np.empty_like, flat)
         jax.tree_util.tree_map(np.copyto, work, flat)
         run_in_place(work, config, n)
         if all(isinstance(x, np.ndarray) for x in jax.tree_util.tree_leaves(s)):
             spare.append(flat)  # the chunk before's arrays: free once this chunk is done
-        return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), work)
+        return unflatten_batch(work, batch)
 
     return advance_chunk

@@ -56,7 +56,6 @@ from ...params import Params
 from .. import driver
 from ..driver import Simulator, check_engine, results
 from ..observables import common_observables, green_kubo
-from . import jax_engine
 from .jax_engine import step
 from .state import (
     Config,
@@ -82,11 +81,7 @@ def advance(s: State, config: Config, n_samples, engine="jax") -> State:
     """Run ``n_samples`` sampling intervals of states with any leading batch axes, then
     synchronise the clocks: ``engine="jax"`` traceable (:func:`.jax_engine.advance`),
     ``"numba"`` concrete states only (:func:`.numba_engine.advance`); the same events."""
-    if check_engine(engine) == "jax":
-        return jax_engine.advance(s, config, n_samples)
-    from . import numba_engine
-
-    return numba_engine.advance(s, config, n_samples)
+    return driver.engine_module("md", engine).advance(s, config, n_samples)
 
 
 def _collisions(s: State) -> int:

@@ -40,7 +40,7 @@ import numba
 import numpy as np
 
 from ...collisions import impulse
-from ..dsmc.numba_engine import _flat
+from ..driver import flatten_batch, unflatten_batch
 from .jax_engine import record
 from .state import Config, State
 
@@ -380,7 +380,7 @@ def advance(s: State, config: Config, n_samples: int, out=None, host=False) -> S
     longer needed) if given, else into new arrays; ``host``: return them as those NumPy arrays
     (no copy back into JAX arrays)."""
     batch = s.clock.shape
-    flat = _flat(s, batch)
+    flat = flatten_batch(s, batch, np.asarray)
     heavy = (flat.particles, flat.events)
     work = out if out is not None else jax.tree_util.tree_map(np.empty_like, heavy)
     jax.tree_util.tree_map(np.copyto, work, heavy)
@@ -393,7 +393,7 @@ def advance(s: State, config: Config, n_samples: int, out=None, host=False) -> S
     keep = (lambda x: x) if host else jnp.asarray
     flat = dataclasses.replace(light, particles=jax.tree_util.tree_map(keep, work[0]),
                                events=jax.tree_util.tree_map(keep, work[1]))  # fmt: skip
-    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), flat)
+    return unflatten_batch(flat, batch)
 
 
 def chunked(config: Config):
@@ -405,9 +405,7 @@ def chunked(config: Config):
     def advance_chunk(s, n):
         new = advance(s, config, n, out=spare.pop() if spare else None, host=True)
         if isinstance(s.particles.slots, np.ndarray):  # the host arrays of the chunk before
-            b = len(s.clock.shape)
-            flat = lambda x: x.reshape((-1,) + x.shape[b:])  # noqa: E731
-            spare.append(jax.tree_util.tree_map(flat, (s.particles, s.events)))
+            spare.append(flatten_batch((s.particles, s.events), s.clock.shape, np.asarray))
         return new
 
     return advance_chunk
