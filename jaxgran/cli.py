@@ -459,8 +459,9 @@ def build_parser():
     figs.add_argument(
         "--md-long",
         action="store_true",
-        help="also the MD figures at the paper's set-up: fig.MSD (N = 4000, one tracer, 64 "
-        "replicas, lags to 300 τ; ~6 minutes)",
+        help="also the MD figures at the paper's set-up (N = 4000, one tracer, 64 replicas): "
+        "fig.MSD (lags to 300 τ) and fig.cloud from the same runs, fig.MSD_size (N = 1000 to "
+        "16000, 1 or 4 tracers); ~12 minutes",
     )
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)

@@ -331,6 +331,9 @@ _DSMC = dict(particles=4000, tracers=400, replicas=16, collision_times=200.0, eq
 # MD: few tracers, because they kick the gas, and at λ = 4 each of their collisions injects ~λ²
 # times the energy of a gas one
 _MD = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equilibration=20.0)
+# the paper's set-up: N = 4000 with one tracer per system; the D0* fit on 10-50 τ reaches an
+# error of ~0.94·√(50 τ/(run × replicas)): 2.4% in 1500 τ × 64 replicas
+_PAPER = dict(particles=4000, tracers=1, replicas=64, equilibration=20.0)
 PROTOCOLS = {
     ("fig.simcaseI", "DSMC"): _DSMC,
     # λ = 0.5 tracers take energy out of the gas rather than in: N/50 of them do not disturb it
@@ -338,16 +341,17 @@ PROTOCOLS = {
     ("fig.simcaseI", "MD", "lam=4"): _MD,
     ("fig.simcaseII", "DSMC"): _DSMC,
     ("fig.simcaseII", "MD"): {**_MD, "replicas": 64},
-    ("fig.simcaseIII", "MD", "inelastic"): {**_MD, "replicas": 64},
-    # the elastic reference: Δ = 0, its tracers are mechanically gas particles
-    ("fig.simcaseIII", "MD", "elastic"): {**_MD, "tracers": 200},
-    # the paper's set-up: N = 4000 with one tracer per system, lags up to 300 τ
-    ("fig.MSD", "MD"): dict(
-        particles=4000, tracers=1, replicas=64, collision_times=1200.0, equilibration=20.0
-    ),  # fmt: skip
+    ("fig.simcaseIII", "MD", "inelastic"): {**_PAPER, "collision_times": 1500.0, "max_lag": 50.0},
+    # the elastic reference: Δ = 0, its tracers are mechanically gas particles, which still add
+    # to the density (N/10 of them lower D0* by ~8%): N/200 of them, ~1% error
+    ("fig.simcaseIII", "MD", "elastic"): {**_PAPER, "tracers": 20, "replicas": 32,
+                                          "collision_times": 800.0, "max_lag": 50.0},
+    # lags up to 300 τ; fig.cloud comes from the same runs
+    ("fig.MSD", "MD"): {**_PAPER, "collision_times": 1200.0},
+    ("fig.MSD_size", "MD"): {**_PAPER, "collision_times": 500.0, "max_lag": 50.0},
     ("fig.MSD_dsmc", "DSMC"): _DSMC,
     ("fig.distributions", "DSMC"): {**_DSMC, "replicas": 32},
-}
+}  # fmt: skip
 """The run settings of every simulation figure, by (label, method[, series]): what
 :func:`jaxgran.sim.dsmc.run` or :func:`jaxgran.sim.md.run` is called with (keyword arguments
 given to a figure function override them)."""
@@ -363,10 +367,12 @@ SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SIMCASE_II_OMEGAS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 MD_DENSITIES_I = (0.05, 0.1, 0.2, 0.4)
 MD_DENSITIES_III = (0.05, 0.1, 0.2, 0.3, 0.4)
+CASE_III_ALPHA = 0.4
 MD_MARKERS = {0.05: "x", 0.1: "o", 0.2: "^", 0.3: "D", 0.4: "s"}
-SIM_COLUMNS = ["label", "method", "n_sigma2", *PARAM_COLUMNS[:-2], "lam", "D0", "D0_err",
-               "theory_D0", "deviation", "ratio", "ratio_err", "theory_ratio", "T",
-               "delta_star", "gamma0", "collisions", "theory_D0_sonine", "theory_ratio_sonine",
+SIM_COLUMNS = ["label", "method", "particles", "tracers", "n_sigma2", *PARAM_COLUMNS[:-2],
+               "lam", "D0", "D0_err", "theory_D0", "deviation", "ratio", "ratio_err",
+               "theory_ratio", "T", "delta_star", "gamma0", "collisions", "theory_D0_sonine",
+               "theory_ratio_sonine",
                "theory_gamma0", "theory_gamma0_sonine", "a2", "theory_a2_sonine", "a2_tracer",
                "theory_b2_sonine", "sonine_settled"]  # fmt: skip
 SONINE_ORDER = 6
@@ -399,28 +405,39 @@ def _converged(points, order=None):
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x)[:n], *chunks)
 
 
+_RUNS = {}  # (method, points, density, settings): results, so that figures share their runs
+
+
 def _simulate(method, points, n_sigma2, **run):
     """One vectorized run of ``method`` ("DSMC" or "MD") with the settings ``run`` over a list
-    of parameter dicts at density ``n_sigma2``; returns the result dicts."""
+    of parameter dicts at density ``n_sigma2``; returns the result dicts. A run asked for again
+    in the same process (by another figure) is not redone: the same results."""
     from .gas import solid_fraction
     from .sim import dsmc, md
 
+    key = (method, n_sigma2, tuple(tuple(sorted(q.items())) for q in points),
+           tuple(sorted(run.items())))  # fmt: skip
+    if key in _RUNS:
+        return _RUNS[key]
     batch = Params(
         **{f: jnp.asarray([q[f] for q in points]) for f in points[0]},
         phi=jnp.full(len(points), solid_fraction(n_sigma2)),
     )
     results, _, _ = (dsmc if method == "DSMC" else md).run(batch, progress=True, **run)
+    _RUNS[key] = results
     return results
 
 
-def _point_rows(label, method, n_sigma2, points, results, ref=None):
-    """CSV rows of simulation points; with ``ref`` (a function of a point giving the index
-    of its reference point) also D0*/D0*(ref) and its theory."""
+def _point_rows(label, method, n_sigma2, points, results, run, ref=None):
+    """CSV rows of simulation points run with the settings ``run``; with ``ref`` (a function of
+    a point giving the results of its reference point) also D0*/D0*(ref) and its theory."""
     rows = []
     for q, r in zip(points, results):
         row = dict(
             label=label,
             method=method,
+            particles=run["particles"],
+            tracers=run["tracers"],
             n_sigma2=n_sigma2,
             phi=math.pi * n_sigma2 / 4,  # Eq. (1.14)
             alpha=q["alpha"],
@@ -440,7 +457,7 @@ def _point_rows(label, method, n_sigma2, points, results, ref=None):
             a2_tracer=r.get("a2_tracer", ""),
         )
         if ref is not None:
-            r1 = results[ref(q)]
+            r1 = ref(q)
             row["ratio"] = r["D0"] / r1["D0"]
             row["ratio_err"] = (
                 row["ratio"] * math.hypot(r["D0_err"] / r["D0"], r1["D0_err"] / r1["D0"])
@@ -473,9 +490,15 @@ def _kept_rows(out, label, methods):
 
 
 def _save_points(fig, rows, label, out):
-    """Save a simulation figure, its rows completed with the converged theory: D0* and, for
-    rows with a ratio, D0*(α)/D0*(1) (the elastic point has Δ = 0, so any λ); rows kept from
-    an earlier CSV that already have them keep theirs."""
+    """Save a simulation figure with its rows (:func:`_complete`-d) in :data:`SIM_COLUMNS`."""
+    return _save(fig, [{c: r.get(c, "") for c in SIM_COLUMNS} for r in _complete(rows)], label,
+                 out)  # fmt: skip
+
+
+def _complete(rows):
+    """The rows completed with the converged theory: D0* and, for rows with a ratio,
+    D0*(α)/D0*(1) (the elastic point has Δ = 0, so any λ); rows kept from an earlier CSV that
+    already have them keep theirs."""
     new = [r for r in rows if r.get("theory_D0_sonine", "") == ""]
     params = [{f: r[f] for f in FIELDS if f in r} for r in new]
     s = _converged(params + [{**q, "alpha": 1.0, "alpha0": 1.0} for q in params]) if new else None
@@ -489,8 +512,7 @@ def _save_points(fig, rows, label, out):
         r["sonine_settled"] = bool(s.settled[k])
         if r.get("ratio", "") != "":
             r["theory_ratio_sonine"] = float(s.D0[k] / s.D0[n + k])
-    rows = [{c: r.get(c, "") for c in SIM_COLUMNS} for r in rows]
-    return _save(fig, rows, label, out)
+    return rows
 
 
 def _groups(rows, *keys):
@@ -501,7 +523,17 @@ def _groups(rows, *keys):
 
 
 def _draw_points(ax, rows, x, y, yerr, color, label_fmt):
-    for (method, n), grp in sorted(_groups(rows, "method", "n_sigma2").items()):
+    """Points with error bars per method and density; DSMC filled circles, MD open markers by
+    density, and MD points of case III's set-up (fig.simcaseIII's) filled stars."""
+    case_iii = protocol("fig.simcaseIII", "MD", "inelastic")
+    setup = case_iii["particles"], case_iii["tracers"]
+    paper = [r for r in rows if (r.get("particles"), r.get("tracers")) == setup]
+    if paper:
+        ax.errorbar([r[x] for r in paper], [r[y] for r in paper], yerr=[r[yerr] for r in paper],
+                    fmt="*", color=color, ms=8, capsize=2, lw=0.8,
+                    label=f"MD $N={setup[0]}$, $N_0={setup[1]}$ (fig.simcaseIII)")  # fmt: skip
+    rest = [r for r in rows if not any(r is q for q in paper)]
+    for (method, n), grp in sorted(_groups(rest, "method", "n_sigma2").items()):
         grp = sorted(grp, key=lambda r: r[x])
         filled = method == "DSMC"
         marker = "o" if filled else MD_MARKERS.get(round(n, 3), "o")
@@ -527,24 +559,28 @@ def fig_simcaseI(out="figures", methods=("DSMC",), **run_kw):
     label = "fig.simcaseI"
     points = [dict(alpha=a, alpha0=a, lam=lam) for lam in (0.5, 4.0) for a in SIMCASE_I_ALPHAS]
 
-    def ref(q):
-        return next(k for k, x in enumerate(points) if x["lam"] == q["lam"] and x["alpha"] == 1)
+    def ref(q, res):
+        return next(r for x, r in zip(points, res) if x["lam"] == q["lam"] and x["alpha"] == 1)
 
     rows = _kept_rows(out, label, methods)
     if "DSMC" in methods:
-        res = _simulate("DSMC", points, 0.1, **protocol(label, "DSMC", **run_kw))
-        rows += _point_rows(label, "DSMC", 0.1, points, res, ref)
+        run = protocol(label, "DSMC", **run_kw)
+        res = _simulate("DSMC", points, 0.1, **run)
+        rows += _point_rows(label, "DSMC", 0.1, points, res, run, lambda q: ref(q, res))
     if "MD" in methods:
         # the λ = 0.5 series' α = 1 point (Δ = Δ0 = 0, the same system for both λ) is the
-        # reference of both series
+        # reference of both series; case III's point (λ = 4, α = 0.4) is fig.simcaseIII's row
         low = [q for q in points if q["lam"] == 0.5]
-        high = [q for q in points if q["lam"] == 4.0 and q["alpha"] < 1]
+        high = [q for q in points if q["lam"] == 4.0 and q["alpha"] not in (1.0, CASE_III_ALPHA)]
         kw_low, kw_high = (protocol(label, "MD", f"lam={x}", **run_kw) for x in ("0.5", "4"))
         for n in MD_DENSITIES_I:
-            res = _simulate("MD", low, n, **kw_low) + _simulate("MD", high, n, **kw_high)
-            pts = low + high
-            elastic = next(k for k, q in enumerate(pts) if q["alpha"] == 1)
-            rows += _point_rows(label, "MD", n, pts, res, lambda q, e=elastic: e)
+            res = _simulate("MD", low, n, **kw_low)
+            elastic = lambda q, r=res[-1]: r  # noqa: E731  (α = 1 ends SIMCASE_I_ALPHAS)
+            rows += _point_rows(label, "MD", n, low, res, kw_low, elastic)
+            res = _simulate("MD", high, n, **kw_high)
+            rows += _point_rows(label, "MD", n, high, res, kw_high, elastic)
+            if n in MD_DENSITIES_III:
+                rows += [{**r, "label": label} for r in _case_iii_rows(n, **run_kw)]
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     for lam, color in ((0.5, "tab:blue"), (4.0, "tab:red")):
         _, c = _alpha_curves(Params(lam=lam))
@@ -581,8 +617,9 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
     ]
     rows = _kept_rows(out, label, methods)
     for method in methods:
-        res = _simulate(method, points, n_sigma2, **protocol(label, method, **run_kw))
-        rows += _point_rows(label, method, n_sigma2, points, res)
+        run = protocol(label, method, **run_kw)
+        rows += _point_rows(label, method, n_sigma2, points,
+                            _simulate(method, points, n_sigma2, **run), run)  # fmt: skip
     w_line = np.linspace(SIMCASE_II_OMEGAS[0], SIMCASE_II_OMEGAS[-1], 101)
     converged = _converged(
         [
@@ -608,30 +645,41 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
     return _save_points(fig, rows, label, out)
 
 
+def _case_iii_rows(n_sigma2, **run_kw):
+    """Case III at density ``n_sigma2`` (ω = μ = 1, α = α0 = CASE_III_ALPHA, λ = 4), the paper's
+    set-up: the row of D0*(α) and D0*(α)/D0*(1), the elastic reference (Δ = 0: its tracers are
+    mechanically gas particles, so many of them do not perturb the gas) from a run of its own.
+    fig.simcaseI's point at the same parameters is this row."""
+    label = "fig.simcaseIII"
+    points = [dict(alpha=a, alpha0=a, lam=4.0) for a in (CASE_III_ALPHA, 1.0)]
+    run = {x: protocol(label, "MD", x, **run_kw) for x in ("inelastic", "elastic")}
+    (inelastic,) = _simulate("MD", points[:1], n_sigma2, **run["inelastic"])
+    (elastic,) = _simulate("MD", points[1:], n_sigma2, **run["elastic"])
+    return _point_rows(label, "MD", n_sigma2, points[:1], [inelastic], run["inelastic"],
+                       lambda q: elastic)  # fmt: skip
+
+
 def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
     """Fig. simcaseIII: D0*(α)/D0*(1) against nσ² for ω = μ = 1, α = α0 = 0.4, λ = 4: the
-    theory line (density independent) and MD points. The inelastic point runs 4× the default
-    replicas; the elastic reference (Δ = 0: its tracers are mechanically gas particles, so
-    many of them do not perturb the gas) runs with N/10 tracers."""
+    theory line (density independent), the converged theory and MD points at the paper's
+    set-up (:func:`_case_iii_rows`)."""
     from .gas import solid_fraction
     from .transport import D0
 
     label = "fig.simcaseIII"
-    points = [dict(alpha=a, alpha0=a, lam=4.0) for a in (0.4, 1.0)]
-    rows = []
-    for n in MD_DENSITIES_III:
-        run = {x: protocol(label, "MD", x, **run_kw) for x in ("inelastic", "elastic")}
-        (inelastic,) = _simulate("MD", points[:1], n, **run["inelastic"])
-        (elastic,) = _simulate("MD", points[1:], n, **run["elastic"])
-        rows += _point_rows(label, "MD", n, points, [inelastic, elastic], lambda q: 1)[:1]
+    rows = [r for n in MD_DENSITIES_III for r in _case_iii_rows(n, **run_kw)]
     n_line = np.linspace(0.0, max(MD_DENSITIES_III), 41)
 
     def ratio(n):
         phi = solid_fraction(n)
-        return D0(Params(alpha=0.4, lam=4.0, phi=phi)) / D0(Params(alpha=1.0, lam=4.0, phi=phi))
+        inelastic = Params(alpha=CASE_III_ALPHA, lam=4.0, phi=phi)
+        return D0(inelastic) / D0(Params(alpha=1.0, lam=4.0, phi=phi))
 
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     ax.plot(n_line, np.asarray(jax.vmap(ratio)(jnp.asarray(n_line))), "k-", label="theory")
+    rows = [{c: r.get(c, "") for c in SIM_COLUMNS} for r in _complete(rows)]
+    ax.plot([r["n_sigma2"] for r in rows], [r["theory_ratio_sonine"] for r in rows], "k--",
+            label=f"converged ($K={SONINE_ORDER}$)")  # fmt: skip
     ax.errorbar(
         [r["n_sigma2"] for r in rows],
         [r["ratio"] for r in rows],
@@ -640,13 +688,26 @@ def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
         mfc="none",
         color="k",
         capsize=2,
-        label="MD",
+        label="MD ($N=4000$, one tracer)",
     )
     ax.set_xlabel(r"$n\sigma^2$")
     ax.set_ylabel(r"$D_0^*(\alpha)/D_0^*(1)$")
     ax.set_title(r"case III: $\omega=\mu=1$, $\alpha=\alpha_0=0.4$, $\lambda=4$")
     ax.legend(fontsize=8)
-    return _save_points(fig, rows, label, out)
+    return _save(fig, rows, label, out)
+
+
+MSD_DENSITY, MSD_ALPHAS, MSD_COLORS = 0.4, (0.2, 0.5, 0.8), ("tab:red", "tab:green", "tab:blue")
+
+
+def _msd_points():
+    """fig.MSD's points (the paper's Fig. MSD: λ = 4, ω = μ = 1, α = α0), shared by fig.cloud."""
+    return [dict(alpha=a, alpha0=a, lam=4.0) for a in MSD_ALPHAS]
+
+
+def _tracer_D(r, n_sigma2):
+    """The tracer's D = MSD slope/4 of a result, back from its D0* (:func:`.fit_D0`)."""
+    return r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))
 
 
 def _msd_figure(out, label, method, title, transient, **run_kw):
@@ -661,16 +722,15 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     from .gas import solid_fraction
     from .sim.observables import mean_free_time
 
-    n_sigma2, alphas = 0.4, (0.2, 0.5, 0.8)
-    points = [dict(alpha=a, alpha0=a, lam=4.0) for a in alphas]
-    res = _simulate(method, points, n_sigma2, **protocol(label, method, **run_kw))
+    n_sigma2, alphas = MSD_DENSITY, MSD_ALPHAS
+    res = _simulate(method, _msd_points(), n_sigma2, **protocol(label, method, **run_kw))
     tau = mean_free_time(solid_fraction(n_sigma2))
     fig, (ax, bx) = _panels(2, width=5.0, height=4.0)
     rows = []
-    for a, r, color in zip(alphas, res, ("tab:red", "tab:green", "tab:blue")):
+    for a, r, color in zip(alphas, res, MSD_COLORS):
         t, msd, groups = r["lags"], r["msd"], r["msd_groups"]
         v2 = 2 * r["T"] * r["gamma0"]  # <v0^2> = 2 T0/m0 (d = 2, m0 = m = 1)
-        D = r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))  # back from D0* to D_tracer
+        D = _tracer_D(r, n_sigma2)
         test = dict(D_transient=float("nan"), D_transient_err=float("nan"), z=float("nan"),
                     D_final_err=r["D0_err"] / r["D0"] * D, distinct=False)  # fmt: skip
         if transient and ((t >= 2 * tau) & (t <= 10 * tau)).sum() >= 3:
@@ -728,6 +788,96 @@ def fig_msd_dsmc(out="figures", **run_kw):
     """The same MSD from DSMC: only the ballistic and the diffusive regimes."""
     title = r"DSMC, $n\sigma^2=0.4$, $\lambda=4$, $\omega=\mu=1$"
     return _msd_figure(out, "fig.MSD_dsmc", "DSMC", title, False, **run_kw)
+
+
+def fig_msd_size(out="figures", **run_kw):
+    """fig.MSD_size: fig.MSD's curve (a) (α = 0.2, nσ² = 0.4, λ = 4, ω = μ = 1) at the system
+    sizes and tracer numbers of :data:`MSD_SIZES`: the local slope D(t) of each over the final D
+    of N = 4000 with one tracer, with standard-error bands over tracer groups × replicas. The
+    CSV has each set-up's D0*, and the two-regime test of :func:`jaxgran.msd.two_regimes`
+    (D on 2τ–10τ against the fit window of D0*, the last 80% of the lags)."""
+    from . import msd as regimes
+    from .gas import solid_fraction
+    from .sim.observables import mean_free_time
+
+    label, n_sigma2, (point,) = "fig.MSD_size", MSD_DENSITY, _msd_points()[:1]
+    tau = mean_free_time(solid_fraction(n_sigma2))
+    runs = [protocol(label, "MD", **{**run_kw, "particles": N, "tracers": N0})
+            for N, N0 in MSD_SIZES]  # fmt: skip
+    res = [_simulate("MD", [point], n_sigma2, **run)[0] for run in runs]
+    base = _tracer_D(res[MSD_SIZES.index((4000, 1))] if (4000, 1) in MSD_SIZES else res[0],
+                     n_sigma2)  # fmt: skip
+    fig, (ax,) = _panels(1, width=5.5, height=4.2)
+    rows = []
+    for (N, N0), r, color in zip(MSD_SIZES, res, ("tab:orange", "k", "tab:purple", "tab:cyan")):
+        t, groups = r["lags"], r["msd_groups"]
+        test = regimes.two_regimes(t, groups, (2 * tau, 10 * tau), (0.2 * t.max(), t.max()))
+        mid, slope, err = regimes.local_slope(t, groups)
+        text = (f"$N={N}$, $N_0={N0}$: $D_0^*={r['D0']:.3f}\\pm{r['D0_err']:.3f}$, "
+                f"$z={test['z']:+.1f}$")  # fmt: skip
+        ax.semilogx(mid / tau, slope / base, "-", color=color, label=text)
+        ax.fill_between(mid / tau, (slope - err) / base, (slope + err) / base, color=color,
+                        alpha=0.2)  # fmt: skip
+        rows.append(dict(label=label, particles=N, tracers=N0, alpha=point["alpha"], lam=4.0,
+                         n_sigma2=n_sigma2, D0=r["D0"], D0_err=r["D0_err"],
+                         theory_D0=r["theory_D0"], T=r["T"], gamma0=r["gamma0"],
+                         collisions=r["collisions"], **test))  # fmt: skip
+    ax.axhline(1.0, color="k", lw=0.8, ls=":")
+    ax.axvspan(2, 10, color="0.9", zorder=0)
+    ax.set_xlabel(r"$t/\tau$")
+    ax.set_ylabel(r"local slope $D(t)/D$ ($N=4000$, one tracer)")
+    ax.set_title(r"MD, $\alpha=0.2$, $n\sigma^2=0.4$, $\lambda=4$: system size, tracer number",
+                 fontsize=10)  # fmt: skip
+    ax.legend(fontsize=7)
+    return _save(fig, rows, label, out)
+
+
+def _near(x, err, r, lo, hi):
+    """The mean of a profile ``x`` (errors ``err``) over the bins lo ≤ r < hi, and its error
+    (the bins' errors taken as independent)."""
+    inside = (r >= lo) & (r < hi)
+    return float(np.mean(x[inside])), float(np.sqrt(np.sum(err[inside] ** 2)) / inside.sum())
+
+
+def fig_cloud(out="figures", **run_kw):
+    """fig.cloud: is a λ = 4 tracer dressed by a hotter, more dilute cloud? The gas density n(r)
+    (left) and temperature T(r) = m⟨v²⟩/2 (right) at distance r from the tracer (solid) and from a
+    gas particle (dashed), over the gas's n and T, for fig.MSD's runs (nσ² = 0.4, ω = μ = 1,
+    α = 0.2, 0.5, 0.8; :func:`jaxgran.sim.md.cloud_profiles`), with standard-error bands over the
+    replicas. The CSV has the profiles and, per α, the mean relative excess of the tracer's
+    profiles over the gas particle's within 1σ–3σ (``dn_near``, ``dT_near``)."""
+    label, n_sigma2 = "fig.cloud", MSD_DENSITY
+    res = _simulate("MD", _msd_points(), n_sigma2, **protocol("fig.MSD", "MD", **run_kw))
+    fig, (ax, bx) = _panels(2, width=5.0, height=4.0)
+    rows = []
+    for a, r, color in zip(MSD_ALPHAS, res, MSD_COLORS):
+        x = r["cloud_r"]
+        curves = {}
+        for q, scale, axis in (("n", n_sigma2, ax), ("T", r["T"], bx)):
+            for kind, style in (("tracer", "-"), ("gas", "--")):
+                y, e = r[f"cloud_{q}_{kind}"] / scale, r[f"cloud_{q}_{kind}_err"] / scale
+                curves[q, kind] = y, e
+                axis.plot(x, y, style, color=color, lw=1,
+                          label=f"$\\alpha={a:g}$, {kind}" if q == "n" or kind == "tracer"
+                          else None)  # fmt: skip
+                axis.fill_between(x, y - e, y + e, color=color, alpha=0.2)
+        near = {}
+        for q in ("n", "T"):
+            (y0, e0), (y1, e1) = curves[q, "tracer"], curves[q, "gas"]
+            rel, rel_err = y0 / y1 - 1, np.hypot(e0 / y1, y0 * e1 / y1**2)
+            near[f"d{q}_near"], near[f"d{q}_near_err"] = _near(rel, rel_err, x, 1.0, 3.0)
+        columns = {f"{q}_{kind}{tail}": curves[q, kind][i] for q, kind in curves
+                   for i, tail in enumerate(("", "_err"))}  # fmt: skip
+        rows += [dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, r=ri,
+                      **{c: y[k] for c, y in columns.items()}, **near)
+                 for k, ri in enumerate(x)]  # fmt: skip
+    for axis, what in ((ax, r"$n(r)/n$"), (bx, r"$T(r)/T$")):
+        axis.axhline(1.0, color="k", lw=0.8, ls=":")
+        axis.set_xlabel(r"$r/\sigma$ (distance from the centre)")
+        axis.set_ylabel(what + " (solid: around the tracer; dashed: a gas particle)", fontsize=8)
+        axis.legend(fontsize=6)
+    ax.set_title(r"MD, $n\sigma^2=0.4$, $\lambda=4$, $N=4000$, one tracer", fontsize=9)
+    return _save(fig, rows, label, out)
 
 
 def fig_distributions(out="figures", **run_kw):
@@ -790,4 +940,10 @@ MD_FIGURES = {
     "fig.simcaseII": fig_simcaseII,
     "fig.simcaseIII": fig_simcaseIII,
 }
-MD_LONG_FIGURES = {"fig.MSD": fig_msd}  # the paper's set-up: more than ~5 minutes each
+MD_LONG_FIGURES = {  # the paper's set-up: more than ~5 minutes each
+    "fig.MSD": fig_msd,
+    "fig.cloud": fig_cloud,  # fig.MSD's runs
+    "fig.MSD_size": fig_msd_size,
+}
+MSD_SIZES = ((1000, 1), (4000, 1), (16000, 1), (4000, 4))
+"""fig.MSD_size's set-ups: (gas particles N, tracers N0 per box)."""

@@ -25,12 +25,13 @@ are in [simulations.md](simulations.md); what the numbers show is discussed ther
 
 def _cell(column, text):
     """A CSV cell read back: text for the label and method, an int for the collision count
-    (written ``2462523``, or ``2462523.0`` by earlier versions), a float otherwise."""
+    (written ``2462523``, or ``2462523.0`` by earlier versions) and the particle numbers, a
+    float otherwise."""
     if column in ("label", "method"):
         return text
     if column == "sonine_settled":
         return text == "True"
-    return int(float(text)) if column == "collisions" else float(text)
+    return int(float(text)) if column in ("collisions", "particles", "tracers") else float(text)
 
 
 def read_row(path, line, row):
@@ -116,10 +117,12 @@ def _case_two(rows):
 
 
 def _case_three(rows):
-    lines = ["| nσ² | theory | MD |", "|---|---|---|"]
+    lines = ["| nσ² | N | N0 | theory | converged | MD |", "|---|---|---|---|---|---|"]
     for r in sorted((r for r in rows if r["alpha"] < 1), key=lambda r: r["n_sigma2"]):
         theory = r["theory_ratio"]
-        line = [_g(r["n_sigma2"]), f"{theory:.3f}", _measured(r["ratio"], r["ratio_err"], theory)]
+        line = [_g(r["n_sigma2"]), str(r.get("particles", "–")), str(r.get("tracers", "–")),
+                f"{theory:.3f}", _converged(r, "theory_ratio_sonine"),
+                _measured(r["ratio"], r["ratio_err"], theory)]  # fmt: skip
         lines.append("| " + " | ".join(line) + " |")
     return lines
 

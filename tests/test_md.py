@@ -241,8 +241,11 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch,
 
 def test_vectorized_over_parameter_points():
     p = at(0.1, alpha=jnp.array([0.6, 1.0]), lam=jnp.array([4.0, 1.0]))
-    res, _, _ = md.run(p, particles=120, tracers=2, collision_times=4, equilibration=1)
+    res, _, _ = md.run(p, particles=120, tracers=2, collision_times=4, equilibration=1,
+                       max_lag=2.5)  # fmt: skip
     assert len(res) == 2 and res[1]["delta_star"] == 0.0 and res[0]["delta_star"] > 0.2
+    tau = jg.sim.observables.mean_free_time(jg.solid_fraction(0.1))
+    np.testing.assert_allclose(res[0]["lags"].max(), 2.5 * tau, rtol=1e-12)  # max_lag, in τ
 
 
 @pytest.mark.parametrize(
@@ -258,6 +261,8 @@ def test_vectorized_over_parameter_points():
         (dict(p=at(0.1, alpha=1.3)), r"alpha must be in \(0, 1\]"),
         (dict(p=at(0.1, mass_ratio=-1.0)), "mass_ratio must be"),
         (dict(engine="cuda"), "engine must be 'numba' or 'jax'"),
+        (dict(max_lag=0.0), r"max_lag must be in \(0, collision_times=1\]"),
+        (dict(max_lag=2.0), r"max_lag must be in \(0, collision_times=1\]"),
     ],
 )
 def test_bad_input(kw, text):
@@ -330,8 +335,10 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
 
     from jaxgran import figures
 
-    tiny = dict(particles=200, tracers=1, replicas=2, collision_times=6, equilibration=1)
+    tiny = dict(particles=200, tracers=2, replicas=2, collision_times=6, equilibration=1,
+                max_lag=None)  # fmt: skip
     monkeypatch.setattr(figures, "MD_DENSITIES_I", (0.1,))
+    monkeypatch.setattr(figures, "MSD_SIZES", ((200, 1), (300, 2)))
     monkeypatch.setattr(figures, "SONINE_ORDER", 2)  # the converged columns: a cheap order
     monkeypatch.setattr(figures, "MD_DENSITIES_III", (0.1, 0.2))
     # an earlier DSMC run of fig.simcaseI: its rows are kept when only MD is rerun
@@ -343,18 +350,30 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     assert [x for x in lines if ",DSMC," in x] == dsmc_rows[1:]  # kept verbatim (ints stay ints)
     figures.fig_simcaseIII(str(tmp_path), **tiny)
     figures.fig_msd(str(tmp_path), **{**tiny, "collision_times": 12})
-    for label in ("fig.simcaseI", "fig.simcaseIII", "fig.MSD"):
+    figures.fig_cloud(str(tmp_path), **{**tiny, "collision_times": 12})  # fig.MSD's runs
+    figures.fig_msd_size(str(tmp_path), **{**tiny, "collision_times": 12})
+    for label in ("fig.simcaseI", "fig.simcaseIII", "fig.MSD", "fig.cloud", "fig.MSD_size"):
         assert (tmp_path / f"{label}.png").stat().st_size > 1000
     one = pd.read_csv(tmp_path / "fig.simcaseI.csv")
+    three = pd.read_csv(tmp_path / "fig.simcaseIII.csv")
+    assert list(three.n_sigma2) == [0.1, 0.2] and (three.alpha == 0.4).all()
     assert sorted(one.method.unique()) == ["DSMC", "MD"] and len(one) == 18 + 17
     for r in one.itertuples():
         p = jg.Params(alpha=r.alpha, lam=r.lam, phi=jg.solid_fraction(r.n_sigma2))
         np.testing.assert_allclose(r.theory_D0, jg.D0(p), rtol=1e-12)
+        if (r.method, r.alpha, r.lam) == ("MD", 0.4, 4.0):  # case III's row, from its runs
+            same = three[three.n_sigma2 == r.n_sigma2].iloc[0]
+            assert (r.D0, r.ratio, r.particles) == (same.D0, same.ratio, same.particles)
+            continue
         same = (one.method == r.method) & (one.alpha == 1.0)  # MD: one elastic reference
         ref = one[same & ((one.lam == r.lam) | (one.method == "MD"))].iloc[0]
         np.testing.assert_allclose(r.ratio, r.D0 / ref.D0, rtol=1e-12)
-    three = pd.read_csv(tmp_path / "fig.simcaseIII.csv")
-    assert list(three.n_sigma2) == [0.1, 0.2] and (three.alpha == 0.4).all()
+    cloud = pd.read_csv(tmp_path / "fig.cloud.csv")
+    assert sorted(cloud.alpha.unique()) == [0.2, 0.5, 0.8] and (cloud.r >= 1).all()
+    assert np.isfinite(cloud[["n_tracer", "T_gas", "dn_near", "dT_near"]].to_numpy()).all()
+    size = pd.read_csv(tmp_path / "fig.MSD_size.csv")
+    assert list(zip(size.particles, size.tracers)) == [(200, 1), (300, 2)]
+    assert np.isfinite(size[["D0", "z"]].to_numpy()).all()
     msd = pd.read_csv(tmp_path / "fig.MSD.csv")
     curve, local = msd[msd.msd.notna()], msd[msd.D_local.notna()]
     assert sorted(msd.alpha.unique()) == [0.2, 0.5, 0.8] and (curve.msd > 0).all()
@@ -400,3 +419,47 @@ def test_green_kubo_integrates_a_known_vacf():
     # (trapezoids on the log grid: ~1e-3 off at spacings up to 0.1 τ around t ~ τ)
     np.testing.assert_allclose(d0, v2 * tau / 2 * math.sqrt(2 * 0.5) / 0.5, rtol=5e-3)
     assert err == 0.0 and np.all(np.diff(running) >= 0)
+
+
+def test_profile_bins_gas_particles_by_minimum_image_distance():
+    """Three gas disks and one tracer at known places in a box of side 20: the tracer's
+    neighbours land in the bins of their (minimum-image) distances; a centre never counts
+    itself, nor a gas centre the tracer."""
+    from jaxgran.sim.md import jax_engine
+
+    p = jg.Params(alpha=1.0, phi=jg.solid_fraction(3 / 400))
+    config = md.make_config(p, particles=3, tracers=1, occupancy=0.01, cloud_bins=8,
+                            cloud_width=0.5, cloud_centres=1)  # fmt: skip
+    r = np.array([[2.0, 2.0], [2.0, 3.3], [19.0, 2.0], [3.6, 2.0]])  # gas 0, 1, 2; tracer
+    v2 = np.array([1.0, 2.0, 3.0, 4.0])
+    box = float(md.model(p, config).box)
+    assert box == 20.0
+    around = jax_engine.profile(jnp.asarray(r), jnp.asarray(v2), np.array([3]), box, config)
+    # distances from the tracer: 1.6 (bin 3), √(1.6² + 1.3²) = 2.06 (bin 4), 4.6 (past bin 7)
+    np.testing.assert_array_equal(around[0], [0, 0, 0, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(around[1], [0, 0, 0, 1, 2, 0, 0, 0])
+    # from gas 0: gas 1 at 1.3 (bin 2), gas 2 at 3.0 through the wall (bin 6)
+    around = jax_engine.profile(jnp.asarray(r), jnp.asarray(v2), np.array([0]), box, config)
+    np.testing.assert_array_equal(around[0], [0, 0, 1, 0, 0, 0, 1, 0])
+
+
+def test_radial_profiles_of_a_uniform_gas_are_flat():
+    """Elastic disks with tracers that are mechanically gas particles (Δ = 0, ω = μ = 1): the
+    gas temperature around tracers and around gas particles is T at every distance (velocities
+    and positions are independent in equilibrium), the two density profiles agree, and beyond
+    3σ the density is n: in every bin within 5 standard errors over the replicas, and the mean
+    square of those z below 2 (1.15 expected: Student's t of 15 degrees of freedom)."""
+    p = at(0.05, alpha=1.0, lam=4.0)
+    kw = dict(particles=400, tracers=8, replicas=16, collision_times=30, equilibration=2, key=5)
+    (r,), _, _ = md.run(p, **kw)
+    assert r["cloud_r"][0] == 1.125 and r["cloud_r"][-1] == 11.875  # contact to 12σ
+    z = {
+        "T tracer": (r["cloud_T_tracer"] - r["T"]) / r["cloud_T_tracer_err"],
+        "T gas": (r["cloud_T_gas"] - r["T"]) / r["cloud_T_gas_err"],
+        "n tracer - n gas": (r["cloud_n_tracer"] - r["cloud_n_gas"])
+        / np.hypot(r["cloud_n_tracer_err"], r["cloud_n_gas_err"]),
+    }
+    far = r["cloud_r"] > 3
+    z["n far"] = (r["cloud_n_gas"][far] - 0.05) / r["cloud_n_gas_err"][far]
+    for name, x in z.items():
+        assert np.all(np.abs(x) < 5.0) and np.mean(x**2) < 2.0, (name, x)

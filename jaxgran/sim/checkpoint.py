@@ -21,7 +21,7 @@ import numpy as np
 from .._io import atomic
 from ..params import FIELDS
 
-FORMAT = 2  # 2: states of named sub-pytrees (jaxgran.sim)
+FORMAT = 3  # 2: states of named sub-pytrees (jaxgran.sim); 3: the MD's radial profiles
 
 
 def _versions():

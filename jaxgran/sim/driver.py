@@ -181,17 +181,25 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
 
 def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replicas, key,
         equilibration, collision_times, chunk_collisions, checkpoint, resume, lags,
-        progress):  # fmt: skip
+        progress, max_lag=None):  # fmt: skip
     """What a simulator's ``run`` does whatever the simulator: check the arguments, take the lag
     grid (and refuse other options) from the checkpoint ``resume``, build the config with
     ``configure(points, max_lag=…, lags=…)``, then :func:`simulate` ``simulator(config)``.
     ``ticks`` = (the config's name for ticks per mean free time, its value); the longest MSD lag
-    is ``lags_per_tick`` of the run; ``options`` go into the checkpoints' header as they are.
+    is ``max_lag`` mean free times, or by default ``lags_per_tick`` of the run; ``options`` go
+    into the checkpoints' header as they are.
     Returns (points, n_points, config, state, :class:`Timing`)."""
     points, n_points = batch_points(p, replicas, collision_times, equilibration)
     tick_name, ticks_per_tau = ticks
     check = lags is None
     longest = longest_lag(collision_times, ticks_per_tau, tick_name, lags_per_tick, check=check)
+    if max_lag is not None and check:
+        if not 0 < max_lag <= collision_times:
+            raise ValueError(
+                f"max_lag must be in (0, collision_times={collision_times:g}] mean free times, "
+                f"got {max_lag!r}"
+            )
+        longest = max(int(round(max_lag * ticks_per_tau)), 2)
     saved = None if resume is None else ckpt.load(resume, name)
     if saved is not None and lags is None:
         lags = saved.options["lags"]

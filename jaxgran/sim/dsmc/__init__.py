@@ -129,6 +129,7 @@ def run(
     checkpoint=None,
     resume=None,
     lags=None,
+    max_lag=None,
     engine=None,
 ):
     """Run the DSMC at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points)
@@ -145,7 +146,8 @@ def run(
     ``resume``: continue from such a file, giving results identical to an uninterrupted run.
     The run's arguments must be those of the checkpoint (``ValueError`` naming the first that
     differs), except ``collision_times``, which may be extended; the lag grid stays the
-    checkpoint's. See :mod:`jaxgran.sim.checkpoint` for the format (no pickle).
+    checkpoint's. ``max_lag``: the longest MSD lag in mean free times (default half the run).
+    See :mod:`jaxgran.sim.checkpoint` for the format (no pickle).
     """
     engine = check_engine(engine)
     configure = lambda points, **lag: make_config(  # noqa: E731
@@ -158,7 +160,7 @@ def run(
         options=dict(particles=particles, tracers=tracers, kick=kick, engine=engine),
         replicas=replicas, key=key, equilibration=equilibration,
         collision_times=collision_times, chunk_collisions=chunk_collisions,
-        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress,
+        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress, max_lag=max_lag,
     )  # fmt: skip
     out = results(state, points, n_points, lambda si: measure(si, config), timing, engine)
     return out, state, config

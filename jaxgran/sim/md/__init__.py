@@ -26,7 +26,9 @@ replicas in parallel threads) and ``"jax"`` (:mod:`.jax_engine`: traceable, one 
 event per replica per loop iteration, the default on an accelerator). Every
 1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
 (the same lag grid and time origins as the DSMC), with the gas and tracer temperatures, the
-kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure.
+kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure; at each
+time origin, the radial profiles of the gas around the tracers and around a few gas
+particles (:class:`.state.Cloud`: is the tracer dressed by a hotter, thinner cloud?).
 
 The engines' contract, "the same events": from the same state both process the same events in
 the same order (the earliest predicted event, ties to the lowest particle; a collision is
@@ -61,6 +63,7 @@ from .state import (
     Config,
     Model,
     State,
+    cloud_centres,
     fresh,
     from_positions,
     init,
@@ -71,8 +74,9 @@ from .state import (
     positions,
 )
 
-__all__ = ["Config", "Model", "State", "advance", "from_positions", "init", "make_config",
-           "measure", "min_gap", "model", "per_particle", "positions", "run", "step"]  # fmt: skip
+__all__ = ["Config", "Model", "State", "advance", "cloud_profiles", "from_positions", "init",
+           "make_config", "measure", "min_gap", "model", "per_particle", "positions", "run",
+           "step"]  # fmt: skip
 
 SQRT_2PI = math.sqrt(2.0 * math.pi)
 
@@ -103,6 +107,43 @@ def simulator(config: Config, engine=None) -> Simulator:
     )
 
 
+def _standard_error(x):
+    return np.std(x, axis=0, ddof=1) / math.sqrt(x.shape[0]) if x.shape[0] > 1 else np.nan * x[0]
+
+
+def cloud_profiles(s: State, config: Config) -> dict:
+    """The gas's radial profiles around the tracers and around the reference gas particles
+    (:class:`.state.Cloud`): density n(r) = ⟨counts⟩/(samples · centres · π((k+1)² − k²)w²)
+    and temperature T(r) = m⟨v²⟩/d (m = 1, d = 2, the lab frame) at the bin middles ``r``,
+    each with its standard error over the leading (replica) axes; T is the ratio of the
+    pooled sums, its error by the delta method. Bins inside contact (no gas particle in them)
+    and beyond L/2 (not whole circles) are left out. Keys ``cloud_r``, ``cloud_n_tracer``,
+    ``cloud_n_gas``, ``cloud_T_tracer``, ``cloud_T_gas`` and each with ``_err``."""
+    c = jax.device_get(s.cloud)
+    counts = np.asarray(c.counts, float).reshape(-1, 2, config.cloud_bins)
+    v2 = np.asarray(c.v2, float).reshape(counts.shape)
+    samples = np.asarray(c.samples, float).reshape(-1, 1, 1)
+    w, k = config.cloud_width, np.arange(config.cloud_bins)
+    area = math.pi * w**2 * (2 * k + 1)
+    centres = np.array([len(ids) for ids in cloud_centres(config)], float)[:, None]
+    n = counts / (np.maximum(samples, 1) * centres * area)
+    total, energy = counts.sum(axis=0), v2.sum(axis=0)
+    T = 0.5 * energy / np.maximum(total, 1)
+    # the delta method for a ratio of sums, with the replicas as independent samples
+    resid = 0.5 * v2 - T * counts
+    R = counts.shape[0]
+    T_err = np.sqrt(R / max(R - 1, 1) * np.sum(resid**2, axis=0)) / np.maximum(total, 1)
+    box = float(np.min(s.model.box))
+    keep = np.all(total > 0, axis=0) & ((k + 1) * w <= box / 2)
+    out = dict(cloud_r=(k[keep] + 0.5) * w)
+    for i, kind in enumerate(("tracer", "gas")):
+        out[f"cloud_n_{kind}"] = n.mean(axis=0)[i, keep]
+        out[f"cloud_n_{kind}_err"] = _standard_error(n)[i, keep]
+        out[f"cloud_T_{kind}"] = T[i, keep]
+        out[f"cloud_T_{kind}_err"] = (T_err if R > 1 else np.nan * T_err)[i, keep]
+    return out
+
+
 def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     """Observables of one replica (or of a state with leading batch axes, reduced over them):
     the MSD curve and D0* from its long-time slope (:func:`jaxgran.sim.observables.fit_D0`),
@@ -111,7 +152,9 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     p* = P/(n_tot T_mix) = 1 + W/(2 t P T_mix) from the virial W = Σ r_ij·Δp_i (d = 2,
     n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*); and the tracer
     VACF ⟨v0(0)·v0(t)⟩ (``vacf`` on ``vacf_lags``) with its Green–Kubo D0*(t) = (1/2)∫₀^t VACF,
-    reduced as D0* (``D0_green_kubo_t``; ``D0_green_kubo`` ± error at the longest lag)."""
+    reduced as D0* (``D0_green_kubo_t``; ``D0_green_kubo`` ± error at the longest lag); and
+    the radial profiles of the gas around the tracers and around gas particles
+    (:func:`cloud_profiles`)."""
     s = jax.device_get(s)
     common = common_observables(s, config, s.model.dt_sample, fit_from)
     T, n = common["T"], float(np.ravel(s.model.n_sigma2)[0])
@@ -143,6 +186,7 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         D0_green_kubo_t=gk_t,
         overflow=int(np.sum(s.health.overflow)),
         stalls=int(np.sum(s.health.stalls)),
+        **cloud_profiles(s, config),
     )
 
 
@@ -161,6 +205,7 @@ def run(
     checkpoint=None,
     resume=None,
     lags=None,
+    max_lag=None,
     occupancy=1.0,
     engine=None,
 ):
@@ -174,7 +219,8 @@ def run(
     :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4), ``theory_p_star`` (Eq. 1.16),
     ``theory_delta_star`` (Eq. 1.17) and the timing (:func:`jaxgran.sim.driver.results`).
     ``checkpoint``/``resume`` as in
-    :func:`jaxgran.dsmc.run` (identical results). Raises ``RuntimeError`` if a cell
+    :func:`jaxgran.dsmc.run` (identical results); ``max_lag`` the longest MSD lag in mean free
+    times (default a quarter of the run). Raises ``RuntimeError`` if a cell
     overflowed or an interval hit ``max_events`` (the run is then invalid)."""
     engine = check_engine(engine)
 
@@ -195,7 +241,7 @@ def run(
         options=dict(particles=particles, tracers=tracers, occupancy=occupancy, engine=engine),
         replicas=replicas, key=key, equilibration=equilibration,
         collision_times=collision_times, chunk_collisions=chunk_collisions,
-        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress,
+        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress, max_lag=max_lag,
     )  # fmt: skip
     overflow, stalls = int(np.sum(state.health.overflow)), int(np.sum(state.health.stalls))
     if overflow or stalls:

@@ -29,6 +29,7 @@ from .state import (
     Model,
     Particles,
     State,
+    cloud_centres,
     per_particle,
 )
 
@@ -244,22 +245,45 @@ def observe(s: State, config: Config, t) -> State:
     """Sample the observables at time ``t`` (the JAX engine's side of :func:`record`)."""
     N = config.particles
     r, v, t_ref = per_particle(s)
-    rt = r[N:] + v[N:] * (t - t_ref[N:])[:, None] + s.model.box * s.particles.image[N:]
+    r_now = r + v * (t - t_ref)[:, None]
+    rt = r_now[N:] + s.model.box * s.particles.image[N:]
     v2 = v[:, 0] ** 2 + v[:, 1] ** 2
     means = jnp.stack([jnp.mean(v2[:N]), jnp.mean(v2[:N] ** 2), jnp.mean(v2[N:])])
-    return record(s, config, jnp.concatenate([rt, v[N:]], axis=1), means)
+    histogram = jnp.stack([profile(r_now, v2, ids, s.model.box, config)
+                           for ids in cloud_centres(config)])  # fmt: skip
+    return record(s, config, jnp.concatenate([rt, v[N:]], axis=1), means, histogram)
 
 
-def record(s: State, config: Config, tracers, means) -> State:
-    """Add one sample, the tracers' unwrapped positions and velocities ``tracers`` (N0, 4) and
-    ``means`` = (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers), to the MSD, the VACF and the
-    running sums (both engines)."""
+def profile(r, v2, centres, box, config: Config):
+    """(2: counts, Σ v², cloud_bins): the gas particles (ids < N, not a centre itself) around
+    the particles ``centres``, by distance bin ⌊|r_j − r_c|/w⌋ (minimum image) below
+    cloud_bins, summed over the centres; ``r`` (P, 2) positions at one time, ``v2`` (P,)."""
+    gas = jnp.arange(config.particles)
+    d = r[: config.particles][None] - r[centres][:, None]
+    d = d - box * jnp.round(d / box)
+    k = jnp.floor(jnp.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2) / config.cloud_width).astype(int)
+    keep = (k < config.cloud_bins) & (gas[None] != jnp.asarray(centres)[:, None])
+    k = jnp.where(keep, k, config.cloud_bins)  # the bin past the last one is dropped
+    weights = jnp.stack([jnp.ones_like(d[..., 0]), jnp.broadcast_to(v2[:config.particles],
+                                                                     k.shape)])  # fmt: skip
+    out = (
+        jnp.zeros((2, config.cloud_bins + 1), r.dtype).at[:, k.ravel()].add(weights.reshape(2, -1))
+    )
+    return out[:, :-1]
+
+
+def record(s: State, config: Config, tracers, means, histogram) -> State:
+    """Add one sample to the MSD, the VACF, the running sums and the radial profiles (both
+    engines): the tracers' unwrapped positions and velocities ``tracers`` (N0, 4), ``means`` =
+    (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers) and the :func:`profile` of each kind of
+    centre ``histogram`` (2, 2, cloud_bins) (used at time origins only)."""
     return dataclasses.replace(
         s,
         msd=s.msd.record(s.tick, tracers[:, :2], config),
         vacf=s.vacf.record(s.tick, tracers[:, 2:], config),
         tick=s.tick + 1,
         sums=s.sums.record(means, s.model.mass_ratio, config.particles, config.tracers),
+        cloud=s.cloud.record(s.tick, histogram, config),
     )
 
 

@@ -4,13 +4,12 @@ The algorithm of :mod:`.jax_engine` on the same state arrays, piece by piece: ``
 ``next_event``, ``_collide`` is ``collision`` with its writes, ``_cross`` is ``crossing`` with
 its writes, ``_predict`` and ``_climb`` are ``predict`` and ``_repredict``. The package
 docstring states the contract the two keep (the same events), which a test checks. Same state
-arrays: the cell slots: the cell slots, one
-earliest event per particle (a collision, made stale by the partner's collision counter, or
-the crossing of a cell wall), the same floating-point operations and tie-breaking (first
-minimum), so both engines process the same events in the same order and reach the same
-particle states to round-off. Each replica runs its events one after the other, the replicas
-in parallel threads (``prange``). What makes it faster than the JAX loop, beyond running one
-event at a time without padding:
+arrays: the cell slots, one earliest event per particle (a collision, made stale by the
+partner's collision counter, or the crossing of a cell wall), the same floating-point
+operations and tie-breaking (first minimum), so both engines process the same events in the
+same order and reach the same particle states to round-off. Each replica runs its events one
+after the other, the replicas in parallel threads (``prange``). What makes it faster than the
+JAX loop, beyond running one event at a time without padding:
 
 - a loop reads only the occupied slots of a cell (``used``: the slots up to its last member);
 - the earliest event comes from a tournament tree over the particles, not block minima;
@@ -22,8 +21,9 @@ event at a time without padding:
 - the nearest image is a comparison (|dx| ≤ L always, so it equals dx − L·rint(dx/L)).
 
 At the end of each sampling interval the loop records what the observables need, the tracers'
-unwrapped positions and velocities and the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers), which
-:func:`.jax_engine.record` adds to the MSD and the running sums (in JAX, for both engines);
+unwrapped positions and velocities, the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers) and, at time
+origins, the radial profiles (:func:`.jax_engine.profile`), which :func:`.jax_engine.record`
+adds to the MSD, the VACF, the running sums and the profiles (in JAX, for both engines);
 after the last interval it synchronises the clocks as :func:`.jax_engine.sync` does.
 
 One difference, for invalid runs only: a cell overflow stops its replica (counted in
@@ -42,7 +42,7 @@ import numpy as np
 from ...collisions import impulse
 from ..driver import flatten_batch, unflatten_batch
 from .jax_engine import record
-from .state import Config, State
+from .state import Config, State, cloud_centres
 
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 _impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
@@ -271,6 +271,28 @@ def _record(s, g, t, rt, means):
 
 
 @_jit
+def _profile(s, g, t, centres, width, out):
+    """:func:`.jax_engine.profile` of the particles ``centres`` at time t into ``out``."""
+    C, slots, bins = s.members.shape[1], s.slots, out.shape[1]
+    for c in centres:
+        cc, cs = s.cell[c], min(s.slot[c], C - 1)
+        xc = slots[cc, cs, 0] + slots[cc, cs, 2] * (t - slots[cc, cs, 4])
+        yc = slots[cc, cs, 1] + slots[cc, cs, 3] * (t - slots[cc, cs, 4])
+        for j in range(g.N):
+            if j == c:
+                continue
+            cj, sj = s.cell[j], min(s.slot[j], C - 1)
+            dx = slots[cj, sj, 0] + slots[cj, sj, 2] * (t - slots[cj, sj, 4]) - xc
+            dy = slots[cj, sj, 1] + slots[cj, sj, 3] * (t - slots[cj, sj, 4]) - yc
+            dx -= g.L * np.rint(dx / g.L)
+            dy -= g.L * np.rint(dy / g.L)
+            k = int(np.floor(np.sqrt(dx * dx + dy * dy) / width))
+            if k < bins:
+                out[0, k] += 1.0
+                out[1, k] += slots[cj, sj, 2] ** 2 + slots[cj, sj, 3] ** 2
+
+
+@_jit
 def _sync(s, t):
     """:func:`.jax_engine.sync`: every slot moved to time t, t the new zero of the clocks."""
     slots = s.slots
@@ -285,8 +307,10 @@ def _sync(s, t):
 
 
 @_jit
-def _replica(s, g, dt_sample, max_events, rt, means):
-    """Every sampling interval of one replica; ``tally`` also counts overflows and stalls."""
+def _replica(s, g, dt_sample, max_events, rt, means, cloud, tick, every, centres, width):
+    """Every sampling interval of one replica from its sample ``tick``, the profiles at time
+    origins (ticks that are multiples of ``every``); ``tally`` also counts overflows and
+    stalls."""
     for c in range(s.members.shape[0]):  # the slots of each cell up to its last member
         for m in range(s.members.shape[1]):
             if s.members[c, m] >= 0:
@@ -307,13 +331,16 @@ def _replica(s, g, dt_sample, max_events, rt, means):
         if s.tree_t[1] < t_stop and not s.tally[5]:
             s.tally[6] += 1  # stall: max_events reached
         _record(s, g, t_stop, rt[k], means[k])
+        if (tick + k) % every == 0:
+            _profile(s, g, t_stop, centres[0], width, cloud[k, 0])
+            _profile(s, g, t_stop, centres[1], width, cloud[k, 1])
     _blocks(s)
     _sync(s, rt.shape[0] * dt_sample)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, dt_sample, max_events,
-              rt, means):  # fmt: skip
+              rt, means, cloud, tick, every, centres, width):  # fmt: skip
     """:func:`_replica` for each replica of the batch ``a`` (a :class:`Replica` of arrays with a
     leading replica axis), in parallel threads."""
     for r in numba.prange(a.slots.shape[0]):
@@ -322,7 +349,8 @@ def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, dt_s
                     a.block_min[r], a.block_arg[r], a.tree_t[r], a.tree_b[r], a.col_time[r],
                     a.col_partner[r], a.col_count[r], a.tally[r], a.scalars[r])  # fmt: skip
         g = Geometry(N, G, box[r], cell[r], nbr, contact[r], alphas[r], deltas[r], mass_ratio[r])
-        _replica(s, g, dt_sample[r], max_events, rt[r], means[r])
+        _replica(s, g, dt_sample[r], max_events, rt[r], means[r], cloud[r], tick[r], every,
+                 centres, width)  # fmt: skip
 
 
 def neighbours(G):
@@ -345,7 +373,8 @@ def _run(s, config, n_samples):
     """Run ``n_samples`` sampling intervals of the flat batch of states ``s`` (NumPy arrays with
     one leading replica axis), updating its particle and event arrays in place and synchronising
     their clocks. Returns the new tallies (``tally``, ``health`` fields, ``clock``) and the
-    records: rt (R, n_samples, N0, 4: positions, velocities), means (R, n_samples, 3)."""
+    records: rt (R, n_samples, N0, 4: positions, velocities), means (R, n_samples, 3), the
+    profiles (R, n_samples, 2, 2, cloud_bins; zero between time origins)."""
     R, m, P = s.clock.shape[0], s.model, s.particles.cell.shape[1]
     dtype = s.particles.slots.dtype
     tree = 2 ** int(np.ceil(np.log2(s.events.time.shape[1])))
@@ -366,11 +395,13 @@ def _run(s, config, n_samples):
     )
     rt = np.zeros((R, n_samples, config.tracers, 4), dtype)
     means = np.zeros((R, n_samples, 3), dtype)
+    cloud = np.zeros((R, n_samples, 2, 2, config.cloud_bins), dtype)
     _replicas(work, config.particles, config.grid, m.box, m.cell, neighbours(config.grid),
               m.contact, m.alpha_pair, m.delta_pair, m.mass_ratio, m.dt_sample,
-              config.max_events, rt, means)  # fmt: skip
+              config.max_events, rt, means, cloud, s.tick.astype(np.int64), config.origin_every,
+              cloud_centres(config), config.cloud_width)  # fmt: skip
     out = {f: tally[:, i].astype(np.int32) for i, f in enumerate(_TALLY + _HEALTH)}
-    return out, scalars, rt, means
+    return out, scalars, rt, means, cloud
 
 
 def advance(s: State, config: Config, n_samples: int, out=None, host=False) -> State:
@@ -385,11 +416,12 @@ def advance(s: State, config: Config, n_samples: int, out=None, host=False) -> S
     work = out if out is not None else jax.tree_util.tree_map(np.empty_like, heavy)
     jax.tree_util.tree_map(np.copyto, work, heavy)
     flat = dataclasses.replace(flat, particles=work[0], events=work[1])
-    counts, scalars, rt, means = _run(flat, config, n_samples)
+    counts, scalars, rt, means, cloud = _run(flat, config, n_samples)
     tally = dataclasses.replace(flat.tally, **{f: counts[f] for f in _TALLY}, virial=scalars[:, 0])
     health = dataclasses.replace(flat.health, **{f: counts[f] for f in _HEALTH})
     light = dataclasses.replace(flat, tally=tally, health=health, clock=scalars[:, 1])
-    light = _records(dataclasses.replace(light, particles=None, events=None), rt, means, config)
+    light = _records(dataclasses.replace(light, particles=None, events=None), rt, means, cloud,
+                     config)  # fmt: skip
     keep = (lambda x: x) if host else jnp.asarray
     flat = dataclasses.replace(light, particles=jax.tree_util.tree_map(keep, work[0]),
                                events=jax.tree_util.tree_map(keep, work[1]))  # fmt: skip
@@ -411,16 +443,18 @@ def chunked(config: Config):
     return advance_chunk
 
 
-@functools.partial(jax.jit, static_argnums=3)
-def _records(light: State, rt, means, config: Config) -> State:
+@functools.partial(jax.jit, static_argnums=4)
+def _records(light: State, rt, means, cloud, config: Config) -> State:
     """:func:`.jax_engine.record` the samples (R, n, …) in order into ``light`` (a state
     without particles: they are already synchronised, only the observed time moves on)."""
 
     if rt.shape[1] == 0:
         return light
 
-    def one(x, rt, means):
-        x = jax.lax.fori_loop(0, rt.shape[0], lambda k, y: record(y, config, rt[k], means[k]), x)
+    def one(x, rt, means, cloud):
+        x = jax.lax.fori_loop(
+            0, rt.shape[0], lambda k, y: record(y, config, rt[k], means[k], cloud[k]), x
+        )
         return dataclasses.replace(x, time=x.time + rt.shape[0] * x.model.dt_sample)
 
-    return jax.vmap(one)(light, rt, means)
+    return jax.vmap(one)(light, rt, means, cloud)

@@ -31,6 +31,9 @@ class Config(LagGrid):
     block: int = 64
     samples_per_collision: int = 10
     max_events: int = 10**7  # per sampling interval: a guard against a stuck loop
+    cloud_bins: int = 48  # radial bins of the profiles around tracers and gas particles
+    cloud_width: float = 0.25  # their width, in σ
+    cloud_centres: int = 4  # gas particles 0, 1, … whose surroundings are the reference
 
     @property
     def total(self):
@@ -110,6 +113,37 @@ class Health:
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
+class Cloud:
+    """Radial profiles of the gas around the centres of two kinds, 0: the tracers, 1: the
+    reference gas particles (:attr:`Config.cloud_centres`), summed over the centres of each
+    kind and over the samples taken (one per time origin): gas particles at a distance in bin
+    k, [k w, (k+1) w) with w = :attr:`Config.cloud_width` (minimum image), and their Σ v²."""
+
+    samples: jax.Array
+    counts: jax.Array  # (2, cloud_bins)
+    v2: jax.Array  # (2, cloud_bins)
+
+    @classmethod
+    def empty(cls, config: Config, dtype=None) -> Cloud:
+        zeros = jnp.zeros((2, config.cloud_bins), dtype)
+        return cls(jnp.zeros((), dtype), zeros, zeros)
+
+    def record(self, tick, histogram, config: Config) -> Cloud:
+        """Add ``histogram`` (2 kinds, 2: counts and Σ v², bins) if ``tick`` starts a time
+        origin (both engines compute it only then)."""
+        on = (tick % config.origin_every == 0).astype(self.counts.dtype)
+        return Cloud(self.samples + on, self.counts + on * histogram[:, 0],
+                     self.v2 + on * histogram[:, 1])  # fmt: skip
+
+
+def cloud_centres(config: Config):
+    """The particle ids of the profiles' centres: (tracers, reference gas particles)."""
+    N = config.particles
+    return np.arange(N, config.total), np.arange(min(config.cloud_centres, N))
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
 class State:
     """The simulation state (a pytree) of one replica, or a batch with leading axes."""
 
@@ -124,6 +158,7 @@ class State:
     msd: MSD
     vacf: VACF
     sums: Sums
+    cloud: Cloud
 
 
 def _contacts(size_ratio, tracers):
@@ -145,6 +180,9 @@ def make_config(
     samples_per_collision=10,
     occupancy=1.0,
     capacity=None,
+    cloud_bins=48,
+    cloud_width=0.25,
+    cloud_centres=4,
 ) -> Config:
     """A :class:`Config` able to run every parameter point of ``p`` (fields may be arrays of
     points). Cells: the most per side with side a ≥ max(largest contact distance,
@@ -158,6 +196,11 @@ def make_config(
         raise ValueError(f"tracers must be >= 1, got {tracers}")
     if samples_per_collision < 1:
         raise ValueError(f"samples_per_collision must be >= 1, got {samples_per_collision}")
+    if cloud_bins < 1 or not cloud_width > 0 or cloud_centres < 1:
+        raise ValueError(
+            f"cloud_bins and cloud_centres must be >= 1 and cloud_width > 0, got {cloud_bins}, "
+            f"{cloud_centres} and {cloud_width}"
+        )
     groups = default_groups(tracers) if groups is None else groups
     if tracers % groups:
         raise ValueError(f"tracers must be a multiple of groups={groups}, got {tracers}")
@@ -196,6 +239,9 @@ def make_config(
         capacity=int(capacity),
         block=max(8, 2 ** round(math.log2(math.sqrt(total)))),
         samples_per_collision=int(samples_per_collision),
+        cloud_bins=int(cloud_bins),
+        cloud_width=float(cloud_width),
+        cloud_centres=int(cloud_centres),
     )
 
 
@@ -292,7 +338,7 @@ def _build(m: Model, config: Config, r, v) -> State:
     z = jnp.zeros((), jnp.int32)
     health = Health(overflow=jnp.sum(rank >= C, dtype=jnp.int32), stalls=z)
     s = State(m, particles, events, jnp.zeros((), r.dtype), None, None, None, health, None, None,
-              None)  # fmt: skip
+              None, None)  # fmt: skip
     return fresh(s, config)
 
 
@@ -323,6 +369,7 @@ def fresh(s: State, config: Config) -> State:
         msd=MSD.empty(config, config.tracers, dtype),
         vacf=VACF.empty(config, config.tracers, dtype),
         sums=Sums.zero(dtype),
+        cloud=Cloud.empty(config, dtype),
     )
 
 
