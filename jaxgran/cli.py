@@ -455,7 +455,7 @@ def build_parser():
         help=f"only these labels ({', '.join(labels)})",
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
-    figs.add_argument("--md", action="store_true", help="also the MD figures (~8 minutes)")
+    figs.add_argument("--md", action="store_true", help="also the MD figures (~26 minutes)")
     figs.add_argument(
         "--md-long",
         action="store_true",

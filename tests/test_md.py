@@ -463,3 +463,16 @@ def test_radial_profiles_of_a_uniform_gas_are_flat():
     z["n far"] = (r["cloud_n_gas"][far] - 0.05) / r["cloud_n_gas_err"][far]
     for name, x in z.items():
         assert np.all(np.abs(x) < 5.0) and np.mean(x**2) < 2.0, (name, x)
+
+
+def test_numba_profiles_from_the_cells_in_reach_equal_the_jax_profiles():
+    """In a box of 31 × 31 cells the numba engine bins only the 9 × 9 cells around each centre
+    (12σ of bins); the JAX engine bins every gas particle: the same profiles."""
+    p = at(0.05, alpha=0.6, lam=4.0)
+    config = md.make_config(p, particles=1000, tracers=3, max_lag=20)
+    assert config.grid == 31
+    s0 = md.init(p, config, jax.random.PRNGKey(2))
+    a, b = advance(s0, config, 1), md.advance(s0, config, 1, engine="numba")
+    assert float(a.cloud.samples) == 1 and float(np.sum(a.cloud.counts)) > 100  # ~7 π 12² n
+    np.testing.assert_array_equal(np.asarray(b.cloud.counts), np.asarray(a.cloud.counts))
+    np.testing.assert_allclose(np.asarray(b.cloud.v2), np.asarray(a.cloud.v2), rtol=1e-12)

@@ -272,24 +272,32 @@ def _record(s, g, t, rt, means):
 
 @_jit
 def _profile(s, g, t, centres, width, out):
-    """:func:`.jax_engine.profile` of the particles ``centres`` at time t into ``out``."""
-    C, slots, bins = s.members.shape[1], s.slots, out.shape[1]
+    """:func:`.jax_engine.profile` of the particles ``centres`` at time t into ``out``, from
+    the cells within reach of the last bin only (all cells, each once, if they span the box)."""
+    C, G, slots, bins = s.members.shape[1], g.G, s.slots, out.shape[1]
+    reach = int(np.ceil(bins * width / g.a)) + 1  # a particle may stray a little out of its cell
+    span = min(2 * reach + 1, G)
     for c in centres:
         cc, cs = s.cell[c], min(s.slot[c], C - 1)
         xc = slots[cc, cs, 0] + slots[cc, cs, 2] * (t - slots[cc, cs, 4])
         yc = slots[cc, cs, 1] + slots[cc, cs, 3] * (t - slots[cc, cs, 4])
-        for j in range(g.N):
-            if j == c:
-                continue
-            cj, sj = s.cell[j], min(s.slot[j], C - 1)
-            dx = slots[cj, sj, 0] + slots[cj, sj, 2] * (t - slots[cj, sj, 4]) - xc
-            dy = slots[cj, sj, 1] + slots[cj, sj, 3] * (t - slots[cj, sj, 4]) - yc
-            dx -= g.L * np.rint(dx / g.L)
-            dy -= g.L * np.rint(dy / g.L)
-            k = int(np.floor(np.sqrt(dx * dx + dy * dy) / width))
-            if k < bins:
-                out[0, k] += 1.0
-                out[1, k] += slots[cj, sj, 2] ** 2 + slots[cj, sj, 3] ** 2
+        x0 = cc % G - (reach if span < G else 0)
+        y0 = cc // G - (reach if span < G else 0)
+        for ey in range(span):
+            for ex in range(span):
+                nc = (x0 + ex) % G + G * ((y0 + ey) % G)
+                for m in range(s.used[nc]):
+                    j = s.members[nc, m]
+                    if j < 0 or j >= g.N or j == c:
+                        continue
+                    dx = slots[nc, m, 0] + slots[nc, m, 2] * (t - slots[nc, m, 4]) - xc
+                    dy = slots[nc, m, 1] + slots[nc, m, 3] * (t - slots[nc, m, 4]) - yc
+                    dx -= g.L * np.rint(dx / g.L)
+                    dy -= g.L * np.rint(dy / g.L)
+                    k = int(np.floor(np.sqrt(dx * dx + dy * dy) / width))
+                    if k < bins:
+                        out[0, k] += 1.0
+                        out[1, k] += slots[nc, m, 2] ** 2 + slots[nc, m, 3] ** 2
 
 
 @_jit
