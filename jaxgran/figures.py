@@ -648,8 +648,8 @@ def fig_simcaseII(out="figures", methods=("DSMC",), **run_kw):
 def _case_iii_rows(n_sigma2, **run_kw):
     """Case III at density ``n_sigma2`` (ω = μ = 1, α = α0 = CASE_III_ALPHA, λ = 4), the paper's
     set-up: the row of D0*(α) and D0*(α)/D0*(1), the elastic reference (Δ = 0: its tracers are
-    mechanically gas particles, so many of them do not perturb the gas) from a run of its own.
-    fig.simcaseI's point at the same parameters is this row."""
+    mechanically gas particles) from a run of its own with few of them (they add to the
+    density). fig.simcaseI's point at the same parameters is this row."""
     label = "fig.simcaseIII"
     points = [dict(alpha=a, alpha0=a, lam=4.0) for a in (CASE_III_ALPHA, 1.0)]
     run = {x: protocol(label, "MD", x, **run_kw) for x in ("inelastic", "elastic")}
@@ -677,7 +677,7 @@ def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
 
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     ax.plot(n_line, np.asarray(jax.vmap(ratio)(jnp.asarray(n_line))), "k-", label="theory")
-    rows = [{c: r.get(c, "") for c in SIM_COLUMNS} for r in _complete(rows)]
+    rows = _complete(rows)
     ax.plot([r["n_sigma2"] for r in rows], [r["theory_ratio_sonine"] for r in rows], "k--",
             label=f"converged ($K={SONINE_ORDER}$)")  # fmt: skip
     ax.errorbar(
@@ -694,7 +694,7 @@ def fig_simcaseIII(out="figures", methods=("MD",), **run_kw):
     ax.set_ylabel(r"$D_0^*(\alpha)/D_0^*(1)$")
     ax.set_title(r"case III: $\omega=\mu=1$, $\alpha=\alpha_0=0.4$, $\lambda=4$")
     ax.legend(fontsize=8)
-    return _save(fig, rows, label, out)
+    return _save_points(fig, rows, label, out)
 
 
 MSD_DENSITY, MSD_ALPHAS, MSD_COLORS = 0.4, (0.2, 0.5, 0.8), ("tab:red", "tab:green", "tab:blue")
@@ -703,6 +703,14 @@ MSD_DENSITY, MSD_ALPHAS, MSD_COLORS = 0.4, (0.2, 0.5, 0.8), ("tab:red", "tab:gre
 def _msd_points():
     """fig.MSD's points (the paper's Fig. MSD: λ = 4, ω = μ = 1, α = α0), shared by fig.cloud."""
     return [dict(alpha=a, alpha0=a, lam=4.0) for a in MSD_ALPHAS]
+
+
+def _two_regimes(t, groups, tau):
+    """:func:`jaxgran.msd.two_regimes` with fig.MSD's windows: D on 2τ–10τ against D on the
+    fit window of D0* (the last 80% of the lags)."""
+    from . import msd as regimes
+
+    return regimes.two_regimes(t, groups, (2 * tau, 10 * tau), (0.2 * t.max(), t.max()))
 
 
 def _tracer_D(r, n_sigma2):
@@ -734,7 +742,7 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
         test = dict(D_transient=float("nan"), D_transient_err=float("nan"), z=float("nan"),
                     D_final_err=r["D0_err"] / r["D0"] * D, distinct=False)  # fmt: skip
         if transient and ((t >= 2 * tau) & (t <= 10 * tau)).sum() >= 3:
-            test = regimes.two_regimes(t, groups, (2 * tau, 10 * tau), (0.2 * t.max(), t.max()))
+            test = _two_regimes(t, groups, tau)
         text = f"$\\alpha={a:g}$" + (f", $z={test['z']:+.1f}$" if transient else "")
         ax.loglog(t, msd, "-", color=color, label=text)
         ballistic, late = t < 2 * tau, t > 5 * tau
@@ -811,7 +819,7 @@ def fig_msd_size(out="figures", **run_kw):
     rows = []
     for (N, N0), r, color in zip(MSD_SIZES, res, ("tab:orange", "k", "tab:purple", "tab:cyan")):
         t, groups = r["lags"], r["msd_groups"]
-        test = regimes.two_regimes(t, groups, (2 * tau, 10 * tau), (0.2 * t.max(), t.max()))
+        test = _two_regimes(t, groups, tau)
         mid, slope, err = regimes.local_slope(t, groups)
         text = (f"$N={N}$, $N_0={N0}$: $D_0^*={r['D0']:.3f}\\pm{r['D0_err']:.3f}$, "
                 f"$z={test['z']:+.1f}$")  # fmt: skip

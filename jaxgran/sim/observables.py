@@ -30,6 +30,10 @@ class LagGrid:
     def origins(self):
         return max(self.lags) // self.origin_every + 2
 
+    def is_origin(self, tick):
+        """Whether the tick(s) ``tick`` start a time origin (NumPy or JAX integers)."""
+        return tick % self.origin_every == 0
+
     @property
     def max_matches(self):
         """The most time origins whose age is on the lag grid at any one tick."""
@@ -96,7 +100,7 @@ class MSD:
         origins whose age is on the lag grid (:attr:`LagGrid.matches`)."""
         K, e = grid.origins, grid.origin_every
         slot = (k // e) % K
-        new_origin = k % e == 0
+        new_origin = grid.is_origin(k)
         origin_r = self.origin_r.at[slot].set(jnp.where(new_origin, r, self.origin_r[slot]))
         origin_step = self.origin_step.at[slot].set(
             jnp.where(new_origin, k, self.origin_step[slot])

@@ -133,6 +133,7 @@ def cloud_profiles(s: State, config: Config) -> dict:
     resid = 0.5 * v2 - T * counts
     R = counts.shape[0]
     T_err = np.sqrt(R / max(R - 1, 1) * np.sum(resid**2, axis=0)) / np.maximum(total, 1)
+    T_err = T_err if R > 1 else np.nan * T_err
     box = float(np.min(s.model.box))
     keep = np.all(total > 0, axis=0) & ((k + 1) * w <= box / 2)
     out = dict(cloud_r=(k[keep] + 0.5) * w)
@@ -140,7 +141,7 @@ def cloud_profiles(s: State, config: Config) -> dict:
         out[f"cloud_n_{kind}"] = n.mean(axis=0)[i, keep]
         out[f"cloud_n_{kind}_err"] = _standard_error(n)[i, keep]
         out[f"cloud_T_{kind}"] = T[i, keep]
-        out[f"cloud_T_{kind}_err"] = (T_err if R > 1 else np.nan * T_err)[i, keep]
+        out[f"cloud_T_{kind}_err"] = T_err[i, keep]
     return out
 
 

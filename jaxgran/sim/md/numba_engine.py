@@ -292,8 +292,7 @@ def _profile(s, g, t, centres, width, out):
                         continue
                     dx = slots[nc, m, 0] + slots[nc, m, 2] * (t - slots[nc, m, 4]) - xc
                     dy = slots[nc, m, 1] + slots[nc, m, 3] * (t - slots[nc, m, 4]) - yc
-                    dx -= g.L * np.rint(dx / g.L)
-                    dy -= g.L * np.rint(dy / g.L)
+                    dx, dy = _image(dx, g.L), _image(dy, g.L)
                     k = int(np.floor(np.sqrt(dx * dx + dy * dy) / width))
                     if k < bins:
                         out[0, k] += 1.0
@@ -315,10 +314,9 @@ def _sync(s, t):
 
 
 @_jit
-def _replica(s, g, dt_sample, max_events, rt, means, cloud, tick, every, centres, width):
-    """Every sampling interval of one replica from its sample ``tick``, the profiles at time
-    origins (ticks that are multiples of ``every``); ``tally`` also counts overflows and
-    stalls."""
+def _replica(s, g, dt_sample, max_events, rt, means, cloud, origins, centres, width):
+    """Every sampling interval of one replica, the profiles at the samples that start a time
+    origin (``origins``); ``tally`` also counts overflows and stalls."""
     for c in range(s.members.shape[0]):  # the slots of each cell up to its last member
         for m in range(s.members.shape[1]):
             if s.members[c, m] >= 0:
@@ -339,7 +337,7 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, tick, every, centres
         if s.tree_t[1] < t_stop and not s.tally[5]:
             s.tally[6] += 1  # stall: max_events reached
         _record(s, g, t_stop, rt[k], means[k])
-        if (tick + k) % every == 0:
+        if origins[k]:
             _profile(s, g, t_stop, centres[0], width, cloud[k, 0])
             _profile(s, g, t_stop, centres[1], width, cloud[k, 1])
     _blocks(s)
@@ -348,7 +346,7 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, tick, every, centres
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, dt_sample, max_events,
-              rt, means, cloud, tick, every, centres, width):  # fmt: skip
+              rt, means, cloud, origins, centres, width):  # fmt: skip
     """:func:`_replica` for each replica of the batch ``a`` (a :class:`Replica` of arrays with a
     leading replica axis), in parallel threads."""
     for r in numba.prange(a.slots.shape[0]):
@@ -357,8 +355,8 @@ def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, dt_s
                     a.block_min[r], a.block_arg[r], a.tree_t[r], a.tree_b[r], a.col_time[r],
                     a.col_partner[r], a.col_count[r], a.tally[r], a.scalars[r])  # fmt: skip
         g = Geometry(N, G, box[r], cell[r], nbr, contact[r], alphas[r], deltas[r], mass_ratio[r])
-        _replica(s, g, dt_sample[r], max_events, rt[r], means[r], cloud[r], tick[r], every,
-                 centres, width)  # fmt: skip
+        _replica(s, g, dt_sample[r], max_events, rt[r], means[r], cloud[r], origins[r], centres,
+                 width)  # fmt: skip
 
 
 def neighbours(G):
@@ -404,10 +402,11 @@ def _run(s, config, n_samples):
     rt = np.zeros((R, n_samples, config.tracers, 4), dtype)
     means = np.zeros((R, n_samples, 3), dtype)
     cloud = np.zeros((R, n_samples, 2, 2, config.cloud_bins), dtype)
+    origins = config.is_origin(s.tick.astype(np.int64)[:, None] + np.arange(n_samples))
     _replicas(work, config.particles, config.grid, m.box, m.cell, neighbours(config.grid),
               m.contact, m.alpha_pair, m.delta_pair, m.mass_ratio, m.dt_sample,
-              config.max_events, rt, means, cloud, s.tick.astype(np.int64), config.origin_every,
-              cloud_centres(config), config.cloud_width)  # fmt: skip
+              config.max_events, rt, means, cloud, origins, cloud_centres(config),
+              config.cloud_width)  # fmt: skip
     out = {f: tally[:, i].astype(np.int32) for i, f in enumerate(_TALLY + _HEALTH)}
     return out, scalars, rt, means, cloud
 

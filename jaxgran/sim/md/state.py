@@ -131,7 +131,7 @@ class Cloud:
     def record(self, tick, histogram, config: Config) -> Cloud:
         """Add ``histogram`` (2 kinds, 2: counts and Σ v², bins) if ``tick`` starts a time
         origin (both engines compute it only then)."""
-        on = (tick % config.origin_every == 0).astype(self.counts.dtype)
+        on = config.is_origin(tick).astype(self.counts.dtype)
         return Cloud(self.samples + on, self.counts + on * histogram[:, 0],
                      self.v2 + on * histogram[:, 1])  # fmt: skip
 
