@@ -8,9 +8,12 @@ over one XLA host device per core, as the CLI does). The baseline is a minimal s
 reference of the same algorithm for this one-species gas (the same cell slots, per-particle
 earliest event with stale-event detection, two-level minimum) compiled with numba, started
 from the same state. Each configuration runs in its own subprocess so that its peak memory
-(max RSS) is its own; compilation is excluded from the rates (a warm-up chunk runs first).
+(max RSS) is its own; compilation is excluded from the rates (a warm-up chunk runs first). The
+numba rows (engine and reference) are the median of ``--repeats`` timed chunks (these machines
+are noisy), the JAX rows one chunk.
 
 Usage: python benchmarks/bench_md.py [--samples 100] [--replicas 1 64] [--densities 0.1 0.4]
+       [--repeats 3]
 """
 
 import argparse
@@ -45,7 +48,12 @@ def start(replicas, n_sigma2, samples, engine="jax"):
     return state, cfg, advance
 
 
-def worker(engine, replicas, n_sigma2, samples):
+def median_chunk(chunks):
+    """The chunk of median rate among ``chunks`` (dicts of collisions, events, wall_s)."""
+    return sorted(chunks, key=lambda c: c["collisions"] / c["wall_s"])[len(chunks) // 2]
+
+
+def worker(engine, replicas, n_sigma2, samples, repeats):
     import jax
 
     state, cfg, advance = start(replicas, n_sigma2, samples, engine)
@@ -55,17 +63,19 @@ def worker(engine, replicas, n_sigma2, samples):
         coll = sum(int(np.sum(x)) for x in (t.collisions_gg, t.collisions_tg, t.collisions_tt))
         return coll, coll + int(np.sum(t.crossings)) + int(np.sum(t.stale))
 
-    c0, e0 = counts(state)
-    t0 = time.perf_counter()
-    state = advance(state, samples)
-    jax.block_until_ready(state)
-    wall = time.perf_counter() - t0
-    c1, e1 = counts(state)
-    overflow = int(np.sum(state.health.overflow))
-    return dict(collisions=c1 - c0, events=e1 - e0, wall_s=wall, overflow=overflow)
+    chunks = []
+    for _ in range(repeats if engine == "numba" else 1):
+        c0, e0 = counts(state)
+        t0 = time.perf_counter()
+        state = advance(state, samples)
+        jax.block_until_ready(state)
+        wall = time.perf_counter() - t0
+        c1, e1 = counts(state)
+        chunks.append(dict(collisions=c1 - c0, events=e1 - e0, wall_s=wall))
+    return dict(median_chunk(chunks), overflow=int(np.sum(state.health.overflow)))
 
 
-def numba_worker(n_sigma2, samples):
+def numba_worker(n_sigma2, samples, repeats):
     import numba
 
     state, cfg, _ = start(1, n_sigma2, samples)
@@ -190,17 +200,21 @@ def numba_worker(n_sigma2, samples):
             ev.kind, ev.partner, ev.partner_count, ev.block_min, ev.block_arg)]  # fmt: skip
     warm = [x.copy() for x in host]
     run(*warm)  # compile (and a first pass over the same interval)
-    t0 = time.perf_counter()
-    n_coll, n_ev = run(*host)
-    wall = time.perf_counter() - t0
-    return dict(collisions=int(n_coll), events=int(n_ev), wall_s=wall, overflow=0)
+    chunks = []
+    for _ in range(repeats):  # the same interval from the same state
+        arrays = [x.copy() for x in host]
+        t0 = time.perf_counter()
+        n_coll, n_ev = run(*arrays)
+        wall = time.perf_counter() - t0
+        chunks.append(dict(collisions=int(n_coll), events=int(n_ev), wall_s=wall))
+    return dict(median_chunk(chunks), overflow=0)
 
 
-def child(kind, replicas, n_sigma2, samples):
+def child(kind, replicas, n_sigma2, samples, repeats):
     out = (
-        numba_worker(n_sigma2, samples)
+        numba_worker(n_sigma2, samples, repeats)
         if kind == "reference"
-        else worker(kind, replicas, n_sigma2, samples)
+        else worker(kind, replicas, n_sigma2, samples, repeats)
     )
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(out))
@@ -211,17 +225,19 @@ def main():
     ap.add_argument("--samples", type=int, default=100, help="sampling intervals (τ/10 each)")
     ap.add_argument("--replicas", type=int, nargs="+", default=[1, 64])
     ap.add_argument("--densities", type=float, nargs="+", default=[0.1, 0.4])
-    ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--repeats", type=int, default=3, help="timed chunks of the numba rows")
+    ap.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        k, r, n, s = args.child
-        return child(k, int(r), float(n), int(s))
+        k, r, n, s, m = args.child
+        return child(k, int(r), float(n), int(s), int(m))
     print(f"event-driven MD, N = {N} gas disks + {N0} tracers, alpha = {ALPHA}, lambda = {LAM}")
 
     cores = os.cpu_count() or 1
 
     def spawn(kind, r, n, devices=1):
-        cmd = [sys.executable, __file__, "--child", kind, str(r), str(n), str(args.samples)]
+        cmd = [sys.executable, __file__, "--child", kind, str(r), str(n), str(args.samples),
+               str(args.repeats)]  # fmt: skip
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
         out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
         return json.loads(out.stdout)
@@ -243,7 +259,7 @@ def main():
                 f"{rate / base:.2f}x reference, peak RSS {out['peak_rss_mb']:.0f} MB, "
                 f"cell overflows {out['overflow']}"
             )
-    print("aim: >= 1e6 collisions/s for the ensemble on this CPU")
+    print("aim (issue 13): numba engine >= 1.5e6 collisions/s at n sigma^2 = 0.1, 64 replicas")
 
 
 if __name__ == "__main__":

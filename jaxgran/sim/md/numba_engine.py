@@ -18,13 +18,17 @@ JAX loop, beyond running one event at a time without padding:
   have changed their motion since have predicted again themselves). The stored events may
   then differ from the JAX loop's (a kept prediction can have gone stale), never the events
   processed; the earliest collisions are predicted afresh at the start of each call;
-- the nearest image is a comparison (|dx| ≤ L always, so it equals dx − L·rint(dx/L)).
+- the nearest image is a comparison (|dx| ≤ L always, so it equals dx − L·rint(dx/L));
+- the pieces of an event are inlined into one loop without reference counting, and the choices
+  that are random (which slot holds the earliest partner, which child of a tree node wins) are
+  selects, not branches.
 
-At the end of each sampling interval the loop records what the observables need, the tracers'
-unwrapped positions and velocities, the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers) and, at time
-origins, the radial profiles (:func:`.jax_engine.profile`), which :func:`.jax_engine.record`
-adds to the MSD, the VACF, the running sums and the profiles (in JAX, for both engines);
-after the last interval it synchronises the clocks as :func:`.jax_engine.sync` does.
+At the end of each sampling interval the loop records what the observables need: the tracers'
+unwrapped positions and velocities, the means ⟨v²⟩, ⟨v⁴⟩ (gas) and ⟨v²⟩ (tracers) (sums that the
+collisions keep up to date, summed afresh at the start of each call) and, at time origins, the
+radial profiles (:func:`.jax_engine.profile`), which :func:`.jax_engine.record` adds to the MSD,
+the VACF, the running sums and the profiles (in JAX, for both engines); after the last
+interval it synchronises the clocks as :func:`.jax_engine.sync` does.
 
 One difference, for invalid runs only: a cell overflow stops its replica (counted in
 ``overflow``; ``md.run`` then raises), where the JAX loop goes on with the particle lost.
@@ -44,8 +48,12 @@ from ..driver import flatten_batch, unflatten_batch
 from .jax_engine import record
 from .state import Config, State, cloud_centres
 
-_jit = functools.partial(numba.njit, cache=True, error_model="numpy")
-_impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
+# No reference counting (``_nrt=False``; these functions allocate nothing): numba increfs and
+# decrefs each array it takes out of a state tuple with an out-of-line call, in pairs that its
+# pruning leaves in branchy loops, and those calls cost more than the event's arithmetic.
+_jit = functools.partial(numba.njit, cache=True, error_model="numpy", _nrt=False)
+_inline = _jit(inline="always")  # inlined by numba: the pieces of an event make one loop
+_impulse = _inline(impulse)  # the one collision rule, Eq. (2.2.1bis)
 DONE, EVENT, OVERFLOW = 0, 1, 2
 ALL = np.arange(9)  # the 3 × 3 cells around a cell, in the order of neighbours()
 NEW = np.array([[0, 3, 6], [2, 5, 8], [0, 1, 2], [6, 7, 8]])  # entered by a move -x, +x, -y, +y
@@ -54,24 +62,25 @@ NEW = np.array([[0, 3, 6], [2, 5, 8], [0, 1, 2], [6, 7, 8]])  # entered by a mov
 Replica = namedtuple(
     "Replica",
     "slots members used cell slot image count ev_time ev_kind ev_partner ev_count block_min "
-    "block_arg tree_t tree_b col_time col_partner col_count tally scalars",  # virial, clock
+    "block_arg tree_t tree_b col_time col_partner col_count tally "
+    "scalars",  # virial, clock, Σv² and Σv⁴ (gas), Σv² (tracers)
 )
 Geometry = namedtuple("Geometry", "N G L a nbr contact alphas deltas mass_ratio")
 
 
-@_jit(inline="always")
+@_inline
 def _image(d, L):
     """Nearest image of a separation |d| ≤ L: d − L·rint(d/L)."""
     return d - L if d > 0.5 * L else (d + L if d < -0.5 * L else d)
 
 
-@_jit(inline="always")
+@_inline
 def _wall(q, v, a):
     """Time to reach a wall of a cell of side ``a`` from ``q`` ∈ [0, a] at speed ``v``."""
     return max((a - q) / v if v > 0 else (-q / v if v < 0 else np.inf), 0.0)
 
 
-@_jit
+@_inline
 def _predict(s, g, k, t, cells):
     """The earliest event of particle ``k`` from time ``t`` (:func:`.jax_engine.predict`): its
     earliest collision with the particles of the neighbour cells ``cells`` (indices into the
@@ -85,14 +94,13 @@ def _predict(s, g, k, t, cells):
     yk = slots[c, sk, 1] + vyk * (t - slots[c, sk, 4])
     if cells.shape[0] == 9:
         s.col_time[k], s.col_partner[k] = np.inf, -1
+    best, partner, found = s.col_time[k], s.col_partner[k], False
     tk = 1 if k >= g.N else 0
     sig0, sig1 = g.contact[tk], g.contact[tk + 1]
     for q in cells:
         nc = g.nbr[c, q]
         for m in range(s.used[nc]):
             j = s.members[nc, m]
-            if j < 0 or j == k:
-                continue
             tr = t - slots[nc, m, 4]
             dx = _image(slots[nc, m, 0] + slots[nc, m, 2] * tr - xk, g.L)
             dy = _image(slots[nc, m, 1] + slots[nc, m, 3] * tr - yk, g.L)
@@ -101,10 +109,16 @@ def _predict(s, g, k, t, cells):
             sig = sig1 if j >= g.N else sig0
             c2 = dx * dx + dy * dy - sig * sig
             disc = du * du - (ux * ux + uy * uy) * c2
-            if du < 0 and disc > 0:
-                t_hit = t + max(c2 / (-du + np.sqrt(disc)), 0.0)
-                if t_hit < s.col_time[k]:
-                    s.col_time[k], s.col_partner[k], s.col_count[k] = t_hit, j, s.count[j]
+            # every slot computed, the earliest kept by selects: which slots hold an approaching
+            # partner is random, and mispredicted branches cost more than the arithmetic
+            t_hit = t + max(c2 / (-du + np.sqrt(max(disc, 0.0))), 0.0)
+            take = (du < 0) & (disc > 0) & (j >= 0) & (j != k) & (t_hit < best)
+            best = t_hit if take else best
+            partner = j if take else partner
+            found |= take
+    if found:
+        s.col_count[k] = s.count[partner]
+    s.col_time[k], s.col_partner[k] = best, partner
     kind, t_min = 0, s.col_time[k]
     wx = t + _wall(xk - (c % g.G) * g.a, vxk, g.a)
     wy = t + _wall(yk - (c // g.G) * g.a, vyk, g.a)
@@ -117,17 +131,22 @@ def _predict(s, g, k, t, cells):
     s.ev_count[k] = s.col_count[k]
 
 
-@_jit
+@_inline
 def _climb(s, k):
     """Refresh the tournament tree above particle ``k``: each node holds the earliest event of
     its leaves, a tie going to the left (the first minimum, as :func:`.jax_engine.next_event`'s
     argmin over blocks then within the block)."""
     node = s.tree_t.shape[0] // 2 + k
-    s.tree_t[node], s.tree_b[node] = s.ev_time[k], k
+    t, b = s.ev_time[k], k
+    s.tree_t[node], s.tree_b[node] = t, b
     while node > 1:
+        # the winner so far stays in registers, the sibling is read, and which of them wins
+        # (random) is a select, not a branch
+        ts, bs = s.tree_t[node ^ 1], s.tree_b[node ^ 1]
+        take = (ts < t) | ((ts == t) & (node & 1 == 1))  # a tie goes to the left
+        b = bs if take else b
+        t = min(t, ts)
         node //= 2
-        left = 2 * node + (s.tree_t[2 * node + 1] < s.tree_t[2 * node])
-        t, b = s.tree_t[left], s.tree_b[left]
         if t == s.tree_t[node] and b == s.tree_b[node]:
             return  # the tree above is consistent with this node, which did not change
         s.tree_t[node], s.tree_b[node] = t, b
@@ -137,9 +156,8 @@ def _climb(s, k):
 def _build_tree(s):
     """The tournament tree of the predictions, bottom up (ties to the left, as :func:`_climb`)."""
     half = s.tree_t.shape[0] // 2
-    s.tree_t[half:] = np.inf
-    s.tree_t[half : half + s.ev_time.shape[0]] = s.ev_time
     for k in range(half):
+        s.tree_t[half + k] = s.ev_time[k] if k < s.ev_time.shape[0] else np.inf
         s.tree_b[half + k] = k
     for node in range(half - 1, 0, -1):
         left = 2 * node + (s.tree_t[2 * node + 1] < s.tree_t[2 * node])
@@ -158,7 +176,18 @@ def _blocks(s):
         s.block_min[b], s.block_arg[b] = s.ev_time[arg], arg
 
 
-@_jit
+@_inline
+def _moments(s, g, k, new, old):
+    """Particle ``k``'s v² goes from ``old`` to ``new``: the running Σv², Σv⁴ (gas) and Σv²
+    (tracers) follow, so that a sample does not sum over every particle."""
+    if k < g.N:
+        s.scalars[2] += new - old
+        s.scalars[3] += new * new - old * old
+    else:
+        s.scalars[4] += new - old
+
+
+@_inline
 def _collide(s, g, i, j, t):
     """Pair i–j at contact at time t: Eqs. (1.1)–(1.2), (2.2.1bis)–(2.2.2bis)."""
     C, slots, L = s.members.shape[1], s.slots, g.L
@@ -182,13 +211,16 @@ def _collide(s, g, i, j, t):
     slots[ci, si, 0], slots[ci, si, 1], slots[ci, si, 4] = xi, yi, max(t, ti)
     slots[ci, si, 2], slots[ci, si, 3] = wxi, wyi
     slots[cj, sj, 0], slots[cj, sj, 1], slots[cj, sj, 4] = xj, yj, max(t, tj)
-    slots[cj, sj, 2], slots[cj, sj, 3] = vxj + M0 * jn * sx, vyj + M0 * jn * sy
+    wxj, wyj = vxj + M0 * jn * sx, vyj + M0 * jn * sy
+    slots[cj, sj, 2], slots[cj, sj, 3] = wxj, wyj
+    _moments(s, g, i, wxi * wxi + wyi * wyi, vxi * vxi + vyi * vyi)
+    _moments(s, g, j, wxj * wxj + wyj * wyj, vxj * vxj + vyj * vyj)
     s.count[i] += 1
     s.count[j] += 1
     s.tally[kind] += 1
 
 
-@_jit
+@_inline
 def _cross(s, g, i, axis, t):
     """Particle ``i`` crosses a wall of its cell (``axis`` 0: x, 1: y) at time t, wrapping
     around the box. Returns the move (±1), or 0 if the new cell is full."""
@@ -222,7 +254,7 @@ def _cross(s, g, i, axis, t):
     return move
 
 
-@_jit
+@_inline
 def _event(s, g, t_stop):
     """:func:`.jax_engine._event`: process the earliest event if it comes before ``t_stop``."""
     t, i = s.tree_t[1], s.tree_b[1]
@@ -252,22 +284,26 @@ def _event(s, g, t_stop):
 @_jit
 def _record(s, g, t, rt, means):
     """The tracers' unwrapped positions and velocities ``rt`` (N0, 4) and ⟨v²⟩ (gas), ⟨v⁴⟩ (gas),
-    ⟨v²⟩ (tracers) at time t."""
+    ⟨v²⟩ (tracers) at time t (from the running sums)."""
     C, N, N0, slots = s.members.shape[1], g.N, rt.shape[0], s.slots
-    s2g = s4g = s2t = 0.0
-    for p in range(N + N0):
+    for p in range(N, N + N0):
         c, sp = s.cell[p], min(s.slot[p], C - 1)
-        v2 = slots[c, sp, 2] ** 2 + slots[c, sp, 3] ** 2
-        if p < N:
-            s2g += v2
-            s4g += v2 * v2
-            continue
-        s2t += v2
         for d in range(2):
             r = slots[c, sp, d] + slots[c, sp, 2 + d] * (t - slots[c, sp, 4])
             rt[p - N, d] = r + g.L * s.image[p, d]
             rt[p - N, 2 + d] = slots[c, sp, 2 + d]
-    means[0], means[1], means[2] = s2g / N, s4g / N, s2t / N0
+    means[0], means[1], means[2] = s.scalars[2] / N, s.scalars[3] / N, s.scalars[4] / N0
+
+
+@_jit
+def _sums(s, g):
+    """The running sums of :func:`_moments`, summed afresh."""
+    C, slots = s.members.shape[1], s.slots
+    s.scalars[2] = s.scalars[3] = s.scalars[4] = 0.0
+    for p in range(s.cell.shape[0]):
+        c, sp = s.cell[p], min(s.slot[p], C - 1)
+        v2 = slots[c, sp, 2] ** 2 + slots[c, sp, 3] ** 2
+        _moments(s, g, p, v2, 0.0)
 
 
 @_jit
@@ -308,8 +344,10 @@ def _sync(s, t):
             for d in range(2):
                 slots[c, m, d] = slots[c, m, d] + slots[c, m, 2 + d] * (t - slots[c, m, 4])
             slots[c, m, 4] = 0.0
-    s.ev_time[:] -= t
-    s.block_min[:] -= t
+    for k in range(s.ev_time.shape[0]):
+        s.ev_time[k] -= t
+    for b in range(s.block_min.shape[0]):
+        s.block_min[b] -= t
     s.scalars[1] -= t
 
 
@@ -327,6 +365,7 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, origins, centres, wi
     for k in range(s.cell.shape[0]):  # every prediction afresh (earliest collisions not kept)
         _predict(s, g, k, t0, ALL)
     _build_tree(s)
+    _sums(s, g)
     for k in range(rt.shape[0]):
         t_stop = (k + 1) * dt_sample
         for _ in range(max_events):
@@ -386,7 +425,7 @@ def _run(s, config, n_samples):
     tree = 2 ** int(np.ceil(np.log2(s.events.time.shape[1])))
     counts = [getattr(s.tally, f) for f in _TALLY] + [getattr(s.health, f) for f in _HEALTH]
     tally = np.stack(counts, axis=-1).astype(np.int64)
-    scalars = np.stack([s.tally.virial, s.clock], axis=-1)
+    scalars = np.stack([s.tally.virial, s.clock] + [np.zeros_like(s.clock)] * 3, axis=-1)
     work = Replica(
         **{f: getattr(s.particles, f) for f in _PARTICLES},
         **{f: getattr(s.events, g) for f, g in _EVENTS.items()},
