@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from .sim.observables import standard_error
+
 __all__ = ["local_slope", "two_regimes", "window_slope"]
 
 
@@ -23,8 +25,7 @@ def _slopes(t, curves):
 
 
 def _mean_and_error(x):
-    err = float(np.std(x, ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")
-    return float(np.mean(x)), err
+    return float(np.mean(x)), float(standard_error(x))
 
 
 def window_slope(t, curves, lo, hi):
@@ -48,9 +49,7 @@ def local_slope(t, curves, width=5):
     n = t.size - width + 1
     fits = np.array([_slopes(t[k : k + width], curves[:, k : k + width]) / 4.0 for k in range(n)])
     mid = np.exp(np.array([np.log(t[k : k + width]).mean() for k in range(n)]))
-    groups = curves.shape[0]
-    err = fits.std(axis=1, ddof=1) / math.sqrt(groups) if groups > 1 else np.full(n, np.nan)
-    return mid, fits.mean(axis=1), err
+    return mid, fits.mean(axis=1), standard_error(fits, axis=1)
 
 
 def two_regimes(t, curves, transient, final, sigmas=3.0):

@@ -186,6 +186,16 @@ def mean_free_time(phi):
     return 1.0 / (math.sqrt(2.0 * math.pi) * gas.chi(phi) * gas.reduced_density(phi))
 
 
+def standard_error(x, axis=0):
+    """The standard error of the mean of ``x`` over ``axis`` (samples: replicas, groups), NaN
+    with fewer than two samples."""
+    x = np.asarray(x, float)
+    n = x.shape[axis]
+    if n < 2:
+        return np.full(np.delete(x.shape, axis), np.nan)
+    return np.std(x, axis=axis, ddof=1) / math.sqrt(n)
+
+
 def green_kubo(lag_times, vacf: VACF, grid: LagGrid, tracers, *, v2, T, mass_ratio, n_sigma2):
     """The Green–Kubo D_tracer(t) = (1/d) ∫₀^t ⟨v0(0)·v0(s)⟩ ds (d = 2, trapezoids on the lag
     grid from C(0) = ⟨v0²⟩ = ``v2``), reduced like :func:`fit_D0`'s D0*, per tracer group.
@@ -204,7 +214,7 @@ def green_kubo(lag_times, vacf: VACF, grid: LagGrid, tracers, *, v2, T, mass_rat
         / 2.0
     )
     d0 = running[:, 1:] * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T)
-    err = float(np.std(d0[:, -1], ddof=1) / math.sqrt(len(d0))) if len(d0) > 1 else float("nan")
+    err = float(standard_error(d0[:, -1]))
     return float(np.mean(d0[:, -1])), err, t[1:], c[:, 1:].mean(axis=0), d0.mean(axis=0)
 
 
@@ -218,7 +228,7 @@ def fit_D0(lag_times, msd: MSD, grid: LagGrid, tracers, *, T, mass_ratio, n_sigm
     window = valid & (lag_times >= fit_from * lag_times[valid].max())
     slopes = np.polyfit(lag_times[window], groups[:, window].T, 1)[0]
     d0 = slopes * (mass_ratio * n_sigma2 * math.sqrt(2 * T) / T / 4.0)
-    err = float(np.std(d0, ddof=1) / math.sqrt(d0.size)) if d0.size > 1 else float("nan")
+    err = float(standard_error(d0))
     curves = groups[:, valid]
     return float(np.mean(d0)), err, lag_times[valid], curves.mean(axis=0), curves
 

@@ -57,7 +57,7 @@ from ... import gas
 from ...params import Params
 from .. import driver
 from ..driver import Simulator, check_engine, results
-from ..observables import common_observables, green_kubo
+from ..observables import common_observables, green_kubo, standard_error
 from .jax_engine import step
 from .state import (
     Config,
@@ -107,10 +107,6 @@ def simulator(config: Config, engine=None) -> Simulator:
     )
 
 
-def _standard_error(x):
-    return np.std(x, axis=0, ddof=1) / math.sqrt(x.shape[0]) if x.shape[0] > 1 else np.nan * x[0]
-
-
 def cloud_profiles(s: State, config: Config) -> dict:
     """The gas's radial profiles around the tracers and around the reference gas particles
     (:class:`.state.Cloud`): density n(r) = ⟨counts⟩/(samples · centres · π((k+1)² − k²)w²)
@@ -139,7 +135,7 @@ def cloud_profiles(s: State, config: Config) -> dict:
     out = dict(cloud_r=(k[keep] + 0.5) * w)
     for i, kind in enumerate(("tracer", "gas")):
         out[f"cloud_n_{kind}"] = n.mean(axis=0)[i, keep]
-        out[f"cloud_n_{kind}_err"] = _standard_error(n)[i, keep]
+        out[f"cloud_n_{kind}_err"] = standard_error(n)[i, keep]
         out[f"cloud_T_{kind}"] = T[i, keep]
         out[f"cloud_T_{kind}_err"] = T_err[i, keep]
     return out
