@@ -17,7 +17,10 @@ JAX loop, beyond running one event at a time without padding:
   only the 3 cells that enter its 3 × 3 block are searched (the particles of the other 6 that
   have changed their motion since have predicted again themselves). The stored events may
   then differ from the JAX loop's (a kept prediction can have gone stale), never the events
-  processed; the earliest collisions are predicted afresh at the start of each call;
+  processed. A call starts from the state's events: a particle whose event is a collision
+  keeps it as its earliest collision, the others search all 9 cells at their next crossing;
+- after a collision of two particles in the same cell, one pass over the 9 cells predicts
+  both (the slots are read once, in the order of each one's own search);
 - the nearest image is a comparison (|dx| ≤ L always, so it equals dx − L·rint(dx/L));
 - the pieces of an event are inlined into one loop without reference counting, and the choices
   that are random (which slot holds the earliest partner, which child of a tree node wins) are
@@ -55,6 +58,7 @@ _jit = functools.partial(numba.njit, cache=True, error_model="numpy", _nrt=False
 _inline = _jit(inline="always")  # inlined by numba: the pieces of an event make one loop
 _impulse = _inline(impulse)  # the one collision rule, Eq. (2.2.1bis)
 DONE, EVENT, OVERFLOW = 0, 1, 2
+UNKNOWN = -2  # col_partner of a particle whose earliest collision is not known
 ALL = np.arange(9)  # the 3 × 3 cells around a cell, in the order of neighbours()
 NEW = np.array([[0, 3, 6], [2, 5, 8], [0, 1, 2], [6, 7, 8]])  # entered by a move -x, +x, -y, +y
 
@@ -81,54 +85,99 @@ def _wall(q, v, a):
 
 
 @_inline
+def _motion(s, k, t):
+    """Particle ``k``'s cell, position at time t and velocity."""
+    C, slots = s.members.shape[1], s.slots
+    c, sk = s.cell[k], min(s.slot[k], C - 1)
+    vx, vy = slots[c, sk, 2], slots[c, sk, 3]
+    return (
+        c,
+        slots[c, sk, 0] + vx * (t - slots[c, sk, 4]),
+        slots[c, sk, 1] + vy * (t - slots[c, sk, 4]),
+        vx,
+        vy,
+    )
+
+
+@_inline
+def _hit(s, g, nc, m, t, k, x, y, vx, vy):
+    """When the particle in slot ``m`` of cell ``nc`` would touch particle ``k`` (at x, y with
+    velocity vx, vy at time t): inf if they do not approach (or the slot is empty)."""
+    slots = s.slots
+    j = s.members[nc, m]
+    tr = t - slots[nc, m, 4]
+    dx = _image(slots[nc, m, 0] + slots[nc, m, 2] * tr - x, g.L)
+    dy = _image(slots[nc, m, 1] + slots[nc, m, 3] * tr - y, g.L)
+    ux, uy = slots[nc, m, 2] - vx, slots[nc, m, 3] - vy
+    du = dx * ux + dy * uy
+    sig = g.contact[(k >= g.N) + (j >= g.N)]
+    c2 = dx * dx + dy * dy - sig * sig
+    disc = du * du - (ux * ux + uy * uy) * c2
+    # every slot computed, the earliest kept by selects: which slots hold an approaching
+    # partner is random, and mispredicted branches cost more than the arithmetic
+    t_hit = t + max(c2 / (-du + np.sqrt(max(disc, 0.0))), 0.0)
+    return t_hit if (du < 0) & (disc > 0) & (j >= 0) & (j != k) else np.inf
+
+
+@_inline
+def _settle(s, g, k, t, c, x, y, vx, vy, best, partner, found):
+    """Particle ``k``'s earliest collision (``best`` with ``partner``, new if ``found``) and
+    earliest event: that collision or the crossing of a wall of its cell ``c``."""
+    if found:
+        s.col_count[k] = s.count[partner]
+    s.col_time[k], s.col_partner[k] = best, partner
+    kind, t_min = 0, best
+    wx = t + _wall(x - (c % g.G) * g.a, vx, g.a)
+    wy = t + _wall(y - (c // g.G) * g.a, vy, g.a)
+    if wx < t_min:
+        kind, t_min = 1, wx
+    if wy < t_min:
+        kind, t_min = 2, wy
+    s.ev_time[k], s.ev_kind[k] = t_min, kind
+    s.ev_partner[k] = partner if kind == 0 else -1
+    s.ev_count[k] = s.col_count[k]
+
+
+@_inline
 def _predict(s, g, k, t, cells):
     """The earliest event of particle ``k`` from time ``t`` (:func:`.jax_engine.predict`): its
     earliest collision with the particles of the neighbour cells ``cells`` (indices into the
     3 × 3 block) — all 9, or after a crossing the 3 new ones, against the earliest collision
     found before (a partner whose motion has changed since then has predicted again itself) —
     or the crossing of a wall of its cell."""
-    C, slots = s.members.shape[1], s.slots
-    c, sk = s.cell[k], min(s.slot[k], C - 1)
-    vxk, vyk = slots[c, sk, 2], slots[c, sk, 3]
-    xk = slots[c, sk, 0] + vxk * (t - slots[c, sk, 4])
-    yk = slots[c, sk, 1] + vyk * (t - slots[c, sk, 4])
+    c, x, y, vx, vy = _motion(s, k, t)
     if cells.shape[0] == 9:
         s.col_time[k], s.col_partner[k] = np.inf, -1
     best, partner, found = s.col_time[k], s.col_partner[k], False
-    tk = 1 if k >= g.N else 0
-    sig0, sig1 = g.contact[tk], g.contact[tk + 1]
     for q in cells:
         nc = g.nbr[c, q]
         for m in range(s.used[nc]):
-            j = s.members[nc, m]
-            tr = t - slots[nc, m, 4]
-            dx = _image(slots[nc, m, 0] + slots[nc, m, 2] * tr - xk, g.L)
-            dy = _image(slots[nc, m, 1] + slots[nc, m, 3] * tr - yk, g.L)
-            ux, uy = slots[nc, m, 2] - vxk, slots[nc, m, 3] - vyk
-            du = dx * ux + dy * uy
-            sig = sig1 if j >= g.N else sig0
-            c2 = dx * dx + dy * dy - sig * sig
-            disc = du * du - (ux * ux + uy * uy) * c2
-            # every slot computed, the earliest kept by selects: which slots hold an approaching
-            # partner is random, and mispredicted branches cost more than the arithmetic
-            t_hit = t + max(c2 / (-du + np.sqrt(max(disc, 0.0))), 0.0)
-            take = (du < 0) & (disc > 0) & (j >= 0) & (j != k) & (t_hit < best)
+            t_hit = _hit(s, g, nc, m, t, k, x, y, vx, vy)
+            take = t_hit < best
             best = t_hit if take else best
-            partner = j if take else partner
+            partner = s.members[nc, m] if take else partner
             found |= take
-    if found:
-        s.col_count[k] = s.count[partner]
-    s.col_time[k], s.col_partner[k] = best, partner
-    kind, t_min = 0, s.col_time[k]
-    wx = t + _wall(xk - (c % g.G) * g.a, vxk, g.a)
-    wy = t + _wall(yk - (c // g.G) * g.a, vyk, g.a)
-    if wx < t_min:
-        kind, t_min = 1, wx
-    if wy < t_min:
-        kind, t_min = 2, wy
-    s.ev_time[k], s.ev_kind[k] = t_min, kind
-    s.ev_partner[k] = s.col_partner[k] if kind == 0 else -1
-    s.ev_count[k] = s.col_count[k]
+    _settle(s, g, k, t, c, x, y, vx, vy, best, partner, found)
+
+
+@_inline
+def _predict_pair(s, g, i, j, t):
+    """:func:`_predict` of i and of j over all 9 cells, i and j in the same cell: one pass over
+    the slots for both (in the same order, so the same first minimum)."""
+    c, xi, yi, vxi, vyi = _motion(s, i, t)
+    _, xj, yj, vxj, vyj = _motion(s, j, t)
+    bi, pi, fi, bj, pj, fj = np.inf, -1, False, np.inf, -1, False
+    for q in range(9):
+        nc = g.nbr[c, q]
+        for m in range(s.used[nc]):
+            ti = _hit(s, g, nc, m, t, i, xi, yi, vxi, vyi)
+            tj = _hit(s, g, nc, m, t, j, xj, yj, vxj, vyj)
+            n = s.members[nc, m]
+            take_i, take_j = ti < bi, tj < bj
+            bi, pi, fi = (ti, n, True) if take_i else (bi, pi, fi)
+            bj, pj, fj = (tj, n, True) if take_j else (bj, pj, fj)
+    _settle(s, g, i, t, c, xi, yi, vxi, vyi, bi, pi, fi)
+    _settle(s, g, j, t, c, xj, yj, vxj, vyj, bj, pj, fj)
 
 
 @_inline
@@ -266,17 +315,22 @@ def _event(s, g, t_stop):
         move = _cross(s, g, i, axis, t)
         if move == 0:
             return OVERFLOW
-        _predict(s, g, i, t, NEW[2 * axis + (move > 0)])
+        cells = ALL if s.col_partner[i] == UNKNOWN else NEW[2 * axis + (move > 0)]
+        _predict(s, g, i, t, cells)
         _climb(s, i)
         return EVENT
     j = max(s.ev_partner[i], 0)
     if s.count[j] == s.ev_count[i]:
         _collide(s, g, i, j, t)
-        _predict(s, g, j, t, ALL)
+        if s.cell[i] == s.cell[j]:
+            _predict_pair(s, g, i, j, t)
+        else:
+            _predict(s, g, i, t, ALL)
+            _predict(s, g, j, t, ALL)
         _climb(s, j)
     else:
         s.tally[4] += 1  # stale: the partner collided since the prediction
-    _predict(s, g, i, t, ALL)
+        _predict(s, g, i, t, ALL)
     _climb(s, i)
     return EVENT
 
@@ -359,11 +413,12 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, origins, centres, wi
         for m in range(s.members.shape[1]):
             if s.members[c, m] >= 0:
                 s.used[c] = m + 1
-    t0 = s.scalars[1]  # now: the last event, or the last synchronisation
-    for k in range(s.cell.shape[0]):
-        t0 = max(t0, s.slots[s.cell[k], min(s.slot[k], s.members.shape[1] - 1), 4])
-    for k in range(s.cell.shape[0]):  # every prediction afresh (earliest collisions not kept)
-        _predict(s, g, k, t0, ALL)
+    for k in range(s.cell.shape[0]):  # the state's events are valid predictions (md.init and
+        # both engines keep them): a particle's earliest collision is known where it is its event
+        collides = s.ev_kind[k] == 0
+        s.col_time[k] = s.ev_time[k] if collides else np.inf
+        s.col_partner[k] = s.ev_partner[k] if collides else UNKNOWN
+        s.col_count[k] = s.ev_count[k]
     _build_tree(s)
     _sums(s, g)
     for k in range(rt.shape[0]):
