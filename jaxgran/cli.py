@@ -455,13 +455,13 @@ def build_parser():
         help=f"only these labels ({', '.join(labels)})",
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
-    figs.add_argument("--md", action="store_true", help="also the MD figures (~26 minutes)")
+    figs.add_argument("--md", action="store_true", help="also the MD figures (~16 minutes)")
     figs.add_argument(
         "--md-long",
         action="store_true",
         help="also the MD figures at the paper's set-up (N = 4000, one tracer, 64 replicas): "
         "fig.MSD (lags to 300 τ) and fig.cloud from the same runs, fig.MSD_size (N = 1000 to "
-        "16000, 1 or 4 tracers); ~12 minutes",
+        "16000, 1 or 4 tracers); ~7 minutes",
     )
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)

@@ -89,14 +89,8 @@ def _motion(s, k, t):
     """Particle ``k``'s cell, position at time t and velocity."""
     C, slots = s.members.shape[1], s.slots
     c, sk = s.cell[k], min(s.slot[k], C - 1)
-    vx, vy = slots[c, sk, 2], slots[c, sk, 3]
-    return (
-        c,
-        slots[c, sk, 0] + vx * (t - slots[c, sk, 4]),
-        slots[c, sk, 1] + vy * (t - slots[c, sk, 4]),
-        vx,
-        vy,
-    )
+    vx, vy, dt = slots[c, sk, 2], slots[c, sk, 3], t - slots[c, sk, 4]
+    return c, slots[c, sk, 0] + vx * dt, slots[c, sk, 1] + vy * dt, vx, vy
 
 
 @_inline
