@@ -137,8 +137,9 @@ def _predict(s, g, k, t, cells):
     """The earliest event of particle ``k`` from time ``t`` (:func:`.jax_engine.predict`): its
     earliest collision with the particles of the neighbour cells ``cells`` (indices into the
     3 × 3 block) — all 9, or after a crossing the 3 new ones, against the earliest collision
-    found before (a partner whose motion has changed since then has predicted again itself) —
-    or the crossing of a wall of its cell."""
+    found before (a partner whose motion has changed since then has predicted again itself;
+    the caller passes all 9 where that one is ``UNKNOWN``) — or the crossing of a wall of its
+    cell."""
     c, x, y, vx, vy = _motion(s, k, t)
     if cells.shape[0] == 9:
         s.col_time[k], s.col_partner[k] = np.inf, -1
@@ -309,6 +310,8 @@ def _event(s, g, t_stop):
         move = _cross(s, g, i, axis, t)
         if move == 0:
             return OVERFLOW
+        # only the new cells, unless the earliest collision is not known (checked here, not in
+        # _predict, whose every call it would slow)
         cells = ALL if s.col_partner[i] == UNKNOWN else NEW[2 * axis + (move > 0)]
         _predict(s, g, i, t, cells)
         _climb(s, i)
@@ -407,8 +410,9 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, origins, centres, wi
         for m in range(s.members.shape[1]):
             if s.members[c, m] >= 0:
                 s.used[c] = m + 1
-    for k in range(s.cell.shape[0]):  # the state's events are valid predictions (md.init and
-        # both engines keep them): a particle's earliest collision is known where it is its event
+    # the state's events are valid predictions (md.init and both engines keep them): a
+    # particle's earliest collision is known where it is its event
+    for k in range(s.cell.shape[0]):
         collides = s.ev_kind[k] == 0
         s.col_time[k] = s.ev_time[k] if collides else np.inf
         s.col_partner[k] = s.ev_partner[k] if collides else UNKNOWN
