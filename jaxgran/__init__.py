@@ -10,6 +10,7 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 import importlib
 
 from . import checks, collisions, gas, msd, segregation, sim, sonine, tracer, transport
+from ._cache import enable_compilation_cache
 from ._roots import bracketed_root
 from .checks import PHI_MAX, RATIO_MAX
 from .gas import (
@@ -111,6 +112,7 @@ __all__ = [
     "dpressure_dphi",
     "DT",
     "dzeta0_dgamma0",
+    "enable_compilation_cache",
     "explore",
     "FIELDS",
     "fit",

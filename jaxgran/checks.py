@@ -132,10 +132,19 @@ def _warn_float32():
         )
 
 
-def checked(fn):
+def checked(fn=None, *, compiled: bool = False, static_argnames: tuple[str, ...] = ()):
     """Decorator: check the arguments of ``fn`` that are a :class:`Params` or have a name
-    listed in ``DOMAINS`` (``None`` means "use the steady-state value" and is skipped)."""
+    listed in ``DOMAINS`` (``None`` means "use the steady-state value" and is skipped).
+
+    ``compiled=True`` runs ``fn`` through ``jax.jit`` (``static_argnames`` static) after the
+    check: for the functions whose cost is tracing (root solves, the converged theory) a
+    plain call, ``vmap`` or ``grad`` then compiles once per shape and is fast after that.
+    Concrete values are still checked before the compiled call, so they raise ``ValueError``.
+    """
+    if fn is None:
+        return functools.partial(checked, compiled=compiled, static_argnames=static_argnames)
     sig = inspect.signature(fn)
+    body = jax.jit(fn, static_argnames=static_argnames) if compiled else fn
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -150,8 +159,9 @@ def checked(fn):
                     bound.arguments[name] = check_params(value)
                 elif name in DOMAINS and value is not None:
                     bound.arguments[name] = check(name, value)
-            return fn(*bound.args, **bound.kwargs)
+            return body(*bound.args, **bound.kwargs)
         finally:
             _inside.reset(token)
 
+    wrapper.compiled = body if compiled else None
     return wrapper

@@ -443,16 +443,15 @@ def build_parser():
     coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")
     coef.set_defaults(run=_coefficients)
 
-    from .figures import DSMC_FIGURES, FIGURES, MD_FIGURES, MD_LONG_FIGURES
-
-    labels = list(dict.fromkeys([*FIGURES, *DSMC_FIGURES, *MD_FIGURES, *MD_LONG_FIGURES]))
+    # the labels are checked by make_figures: listing them here would import matplotlib (and
+    # half a second) into every command
     figs = sub.add_parser("figures", help="regenerate the paper's figures (PNG + CSV)")
     figs.add_argument(
         "--only",
         nargs="+",
-        choices=labels,
         metavar="LABEL",
-        help=f"only these labels ({', '.join(labels)})",
+        help="only these labels: fig1, fig2, fig_seg1, ..., fig.simcaseI, ... (the figures' "
+        "file names; an unknown label lists them all)",
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
     figs.add_argument("--md", action="store_true", help="also the MD figures (~16 minutes)")
@@ -618,12 +617,16 @@ def main(argv=None):
     Ctrl-C exits 130 (after the run's checkpoint, if any, is saved)."""
     _use_all_cores()
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(_join_negative_values(argv))
-    args.explicit = _explicit(argv)
-    import jax
+    args = None
+    try:  # from the first line: a Ctrl-C while the imports run is an interrupt too
+        args = build_parser().parse_args(_join_negative_values(argv))
+        args.explicit = _explicit(argv)
+        import jax
 
-    jax.config.update("jax_enable_x64", True)
-    try:
+        from ._cache import enable_compilation_cache
+
+        jax.config.update("jax_enable_x64", True)
+        enable_compilation_cache()
         args.run(args)
     except KeyboardInterrupt:
         saved = getattr(args, "checkpoint", None)

@@ -103,6 +103,13 @@ class FitResult:
         return out
 
 
+@functools.cache
+def _coefficient(key: str) -> Callable:
+    """``p ↦ coefficients(p)[key]``, one function per key: it is a static argument of the
+    compiled solve, so a fresh lambda per call would compile the fit again every time."""
+    return lambda p: coefficients(p)[key]
+
+
 def _model(spec) -> tuple[str | None, Callable]:
     """A model given as a ``coefficients`` key or a function of ``Params``, and its name."""
     if isinstance(spec, str):
@@ -110,7 +117,7 @@ def _model(spec) -> tuple[str | None, Callable]:
             return spec, _DIRECT[spec]
         if spec not in KEYS:
             raise ValueError(f"unknown model {spec!r}; choose a coefficients key: {KEYS}")
-        return spec, lambda p: coefficients(p)[spec]
+        return spec, _coefficient(spec)
     if not callable(spec):
         raise ValueError(f"model must be a coefficients key or a function of Params, got {spec!r}")
     name = getattr(spec, "__name__", None)

@@ -10,7 +10,7 @@ from .params import Params
 __all__ = ["segregation_sign", "thermal_diffusion_factor"]
 
 
-@checked
+@checked(compiled=True)
 def thermal_diffusion_factor(p: Params, gamma0=None, dgamma0=None):
     """Eq. (6.3), the thermal diffusion factor for reduced gravity g* = ``p.gstar``:
 
@@ -32,7 +32,7 @@ def thermal_diffusion_factor(p: Params, gamma0=None, dgamma0=None):
     return jnp.where(finite, lam, -jnp.sign(gstar) * (d0 + d) / (xi * d0))
 
 
-@checked
+@checked(compiled=True)
 def segregation_sign(p: Params):
     """sign(Λ): +1 Brazil-nut effect (tracers rise to the cold plate), −1 reverse
     Brazil-nut effect (they sink to the hot plate), 0 on the marginal curve."""

@@ -245,7 +245,7 @@ def cooling_rate(p: Params, gamma0, a=(), b=(), delta0_star=None):
     return p.sigma_bar * tracer.chi0(p.phi, p.size_ratio) * change
 
 
-@checked
+@checked(compiled=True, static_argnames=("K",))
 def diffusion_matrix(p: Params, gamma0, a=(), K: int = 1, delta0_star=None):
     """The K×K Galerkin matrix of the tracer's diffusion equation (3.7) in the paper's
     reduction (units of ν): Λ_jk = −(σ̄/σ)χ0 ∫ V L_j^{(1)} · J0[f0M V L_k^{(1)}, f] / norm,
@@ -387,7 +387,7 @@ class Solution:
         return out
 
 
-@checked
+@checked(compiled=True, static_argnames=("P", "P0", "K"))
 def solve(p: Params, P: int = 4, P0: int | None = None, K: int | None = None) -> Solution:
     """Δ*, a2..aP, γ0, b2..bP0 and D0* of the homogeneous Enskog equation at Sonine orders
     P (gas), P0 (tracer) and K (diffusion); P0 and K default to P.

@@ -70,7 +70,7 @@ Coefficients.__doc__ += "".join(
 )
 
 
-@checked
+@checked(compiled=True)
 def coefficients(p: Params) -> Coefficients:
     """Every reduced quantity of the paper at ``p``, as :class:`Coefficients` (keys ``KEYS``).
 

@@ -67,7 +67,7 @@ def zeta0_star(p: Params, gamma0, delta0_star=None):
     return pref * (cooling - heating)
 
 
-@checked
+@checked(compiled=True)
 def theta(p: Params):
     """θ = m0T/(mT0) = μ/γ0 in the HSS: the unique root of ζ0* = 0 (Eq. 2.6.2).
 
@@ -94,7 +94,7 @@ def theta(p: Params):
     return bracketed_root(G, mu, 0.0, 2.0 / (p.M * (1.0 + p.alpha0)))
 
 
-@checked
+@checked(compiled=True)
 def gamma0(p: Params):
     """γ0 = T0/T in the HSS, from ζ0* = 0 (Eq. 2.6.2); see :func:`theta` for the root."""
     return p.mass_ratio / theta(p)
@@ -106,21 +106,21 @@ def given_or_root(p: Params, value=None):
     return gamma0(p) if value is None else value
 
 
-@checked
+@checked(compiled=True)
 def delta0_dzeta0(p: Params, gamma0=None):
     """Δ0* ∂ζ0*/∂Δ0* at fixed γ0 (= Δ̃*(∂ζ0*/∂Δ̃*)_γ0 of Eq. a17), by autodiff."""
     g = given_or_root(p, gamma0)
     return log_derivative(lambda d0: zeta0_star(p, g, d0), delta0_star(p))
 
 
-@checked
+@checked(compiled=True)
 def dzeta0_dgamma0(p: Params, gamma0=None):
     """(∂ζ0*/∂γ0) at fixed Δ̃* in the HSS, by autodiff of Eq. (2.6.2)."""
     g = given_or_root(p, gamma0)
     return derivative(lambda x: zeta0_star(p, x), g)
 
 
-@checked
+@checked(compiled=True)
 def dgamma0(p: Params, gamma0=None):
     """Δ̃* ∂γ0/∂Δ̃* of Eq. (a16): the slope of the normal-solution (slow) manifold.
 

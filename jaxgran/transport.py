@@ -30,7 +30,7 @@ __all__ = [
 SQRT_PI = math.sqrt(math.pi)
 
 
-@checked
+@checked(compiled=True)
 def nu_D(p: Params, gamma0=None):
     """Eq. (4.7): reduced tracer momentum-relaxation frequency (d = 2 prefactor √π),
 
@@ -46,7 +46,7 @@ def nu_D(p: Params, gamma0=None):
     )
 
 
-@checked
+@checked(compiled=True)
 def X0(p: Params, gamma0=None, dgamma0=None):
     """Eq. (4.8) (d = 2), with p* − ½Δ*∂p*/∂Δ* = (1/n)∂p/∂T from autodiff (:func:`gas.dp_dT`):
 
@@ -67,7 +67,7 @@ def X0(p: Params, gamma0=None, dgamma0=None):
     return g - 0.5 * dg - p.mass_ratio * gas.dp_dT(p.alpha, p.phi) + collisional
 
 
-@checked
+@checked(compiled=True)
 def Y0(p: Params, gamma0=None):
     """Eq. (4.9) (d = 2), with p* + φ∂p*/∂φ (:func:`gas.dp_dn`) and ∂(μ0/T)/∂φ from autodiff:
 
@@ -88,7 +88,7 @@ def Y0(p: Params, gamma0=None):
     return -p.mass_ratio * gas.dp_dn(p.alpha, p.phi) + chem
 
 
-@checked
+@checked(compiled=True)
 def D0(p: Params, gamma0=None):
     """Eq. (4.4), reduced tracer diffusion coefficient D0* = γ0/ν_D*.
 
@@ -98,21 +98,21 @@ def D0(p: Params, gamma0=None):
     return g / nu_D(p, g)
 
 
-@checked
+@checked(compiled=True)
 def DT(p: Params, gamma0=None, dgamma0=None):
     """Eq. (4.5), reduced thermal diffusion coefficient D_T* = X0*/(ν_D* + ½Δ*∂ζ*/∂Δ*)."""
     g = tracer.given_or_root(p, gamma0)
     return X0(p, g, dgamma0) / (nu_D(p, g) + 0.5 * gas.delta_dzeta(p.alpha, p.phi))
 
 
-@checked
+@checked(compiled=True)
 def D(p: Params, gamma0=None):
     """Eq. (4.6), reduced mutual diffusion coefficient D* = Y0*/ν_D*."""
     g = tracer.given_or_root(p, gamma0)
     return Y0(p, g) / nu_D(p, g)
 
 
-@checked
+@checked(compiled=True)
 def relaxation_gaps(p: Params, gamma0=None):
     """The two denominators of the first-order theory, as rate gaps (positive when the
     tracer relaxes faster than the gas temperature, as the normal solution assumes):
@@ -137,7 +137,7 @@ def self_diffusion(alpha, phi):
     return math.sqrt(2.0) / (SQRT_PI * gas.chi(phi) * (1.0 + alpha + math.sqrt(math.pi / 2) * ds))
 
 
-@checked
+@checked(compiled=True)
 def dilute_limit(p: Params, gamma0=None, dgamma0=None):
     """Eqs. (4.19)–(4.21): the dilute (φ → 0) coefficients of the (x0, p, T) representation
     (Eq. 4.15), reduced as D̃* = (m m0 ν/ρT) D̃, D̃p* = (ρν/x0 nT) D̃p, D̃T* = (ρν/x0 nT) D̃T:

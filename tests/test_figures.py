@@ -59,7 +59,7 @@ def test_only_and_bad_label(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig2.csv", "fig2.png"]
     bad = run_cli("figures", "--only", "fig9")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
-    assert len(bad.stderr.strip().splitlines()) == 1 and "invalid choice" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and "unknown figure label" in bad.stderr
 
 
 def test_phase_diagram_cli(tmp_path):
