@@ -24,6 +24,7 @@ Only the outermost public call checks: nested calls between theory functions ski
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
 import functools
 import inspect
@@ -38,7 +39,7 @@ import numpy as np
 
 from .params import Params
 
-__all__ = ["PHI_MAX", "RATIO_MAX", "check", "check_params", "checked", "require"]
+__all__ = ["PHI_MAX", "RATIO_MAX", "check", "check_params", "checked", "require", "unchecked"]
 
 PHI_MAX = math.pi / (2.0 * math.sqrt(3.0))
 """Solid fraction of the hexagonal close packing of disks, the upper bound of φ in 2-D."""
@@ -130,6 +131,19 @@ def _warn_float32():
             'jax.config.update("jax_enable_x64", True) before any computation',
             stacklevel=3,
         )
+
+
+@contextlib.contextmanager
+def unchecked():
+    """Theory calls made or traced inside skip their checks: for a caller that has checked
+    its concrete inputs (:func:`check_params`) and computes only in-domain values from them.
+    A program traced here holds no run-time check, so JAX's persistent compilation cache
+    can keep it (JAX stores no program with host callbacks, which ``error_if`` is)."""
+    token = _inside.set(True)
+    try:
+        yield
+    finally:
+        _inside.reset(token)
 
 
 def checked(fn=None, *, compiled: bool = False, static_argnames: tuple[str, ...] = ()):

@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ._io import atomic
+from .checks import check_params, unchecked
 from .params import FIELDS, Params
 from .phase import phase_diagram, plot_phase_diagram
 from .report import read_row
@@ -65,7 +66,8 @@ def _alpha_curves(base: Params):
         lam=full(base.lam),
         gstar=full(base.gstar),
     )
-    return p, {k: np.asarray(v) for k, v in _coefficients(p).items()}
+    with unchecked():  # checked here: a program the disk cache keeps
+        return p, {k: np.asarray(v) for k, v in _coefficients(check_params(p)).items()}
 
 
 def _curve_rows(label, panel, series, p, quantity, raw, value):
@@ -244,7 +246,12 @@ def fig_sonine_convergence(out="figures", orders=None):
         dict(alpha=0.8, lam=2.0, size_ratio=w, mass_ratio=w**2, phi=solid_fraction(0.1))
         for w in SIMCASE_II_OMEGAS
     ]
-    solved = {k: _converged(points, k) for k in orders or range(1, SONINE_ORDER + 1)}
+    orders = list(orders or range(1, SONINE_ORDER + 1))
+    every = _converged(points * len(orders), [k for k in orders for _ in points])  # one batch
+    solved = {
+        k: jax.tree_util.tree_map(lambda x, j=j: x[j * len(points) : (j + 1) * len(points)], every)
+        for j, k in enumerate(orders)
+    }
     rows = [
         dict(label="fig.sonine_convergence", order=k, **q, D0=s.D0[i], gamma0=s.gamma0[i],
              D0_ratio=s.D0[i] / s.D0_1[i], gamma0_ratio=s.gamma0[i] / s.gamma0_1[i],
@@ -381,27 +388,35 @@ takes, :data:`jaxgran.sonine.MAX_DEGREE`)."""
 
 
 @functools.cache
-def _solve(order):
+def _solve(top):
     from . import sonine
 
-    return jax.jit(jax.vmap(lambda p: sonine.solve(p, order)))
+    # one program for every order (compiling each order took ~80% of the theory figures)
+    return jax.jit(jax.vmap(lambda p, k: sonine.padded(p, (k, k, k), top)))
 
 
-_CHUNK = 64  # every batch padded to chunks of this size: one compilation per order
+_CHUNK = 64  # every batch padded to chunks of this size: one compilation in all
 
 
-def _converged(points, order=None):
-    """The converged theory (:func:`jaxgran.sonine.solve`, default order SONINE_ORDER) at a
-    list of parameter dicts, as one Solution of arrays."""
+def _converged(points, orders=None):
+    """The converged theory (:func:`jaxgran.sonine.padded`) at a list of parameter dicts and
+    their orders P = P0 = K (a list, default SONINE_ORDER), as one Solution of arrays."""
     points = [{**Params().__dict__, "alpha0": q["alpha"], **q} for q in points]
     n = len(points)
+    orders = np.asarray(orders or [SONINE_ORDER] * n)
     points += [points[-1]] * (-n % _CHUNK)
-    solve = _solve(order or SONINE_ORDER)
-    chunks = [
-        jax.device_get(solve(Params(**{f: jnp.asarray([float(q[f]) for q in points[k : k + _CHUNK]])
-                                       for f in FIELDS})))
-        for k in range(0, len(points), _CHUNK)
-    ]  # fmt: skip
+    orders = np.concatenate([orders, np.full(-n % _CHUNK, orders[-1])])
+
+    def batch(k):
+        return Params(
+            **{f: jnp.asarray([float(q[f]) for q in points[k : k + _CHUNK]]) for f in FIELDS}
+        )
+
+    with unchecked():  # the points are checked (below): a program the disk cache keeps
+        chunks = [
+            jax.device_get(_solve(SONINE_ORDER)(check_params(batch(k)), orders[k : k + _CHUNK]))
+            for k in range(0, len(points), _CHUNK)
+        ]
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x)[:n], *chunks)
 
 

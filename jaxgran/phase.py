@@ -13,6 +13,7 @@ import pandas as pd
 import xarray as xr
 
 from ._roots import bracketed_root
+from .checks import check_params, unchecked
 from .explore import sweep
 from .params import Params
 from .segregation import thermal_diffusion_factor
@@ -80,7 +81,9 @@ def phase_diagram(
     for name, v in (("size_ratio", size_ratio), ("mass_ratio", mass_ratio)):
         if v.ndim != 1 or v.size < 2 or np.any(np.diff(v) <= 0):
             raise ValueError(f"{name} must be an increasing 1-D grid of at least 2 points")
-    grid = sweep(_lambda_and_gaps, base, size_ratio=size_ratio, mass_ratio=mass_ratio)
+    base = check_params(base)  # here, so that the programs below hold no run-time check
+    with unchecked():  # (which JAX's persistent cache would refuse to keep)
+        grid = sweep(_lambda_and_gaps, base, size_ratio=size_ratio, mass_ratio=mass_ratio)
     L = grid["Lambda"].values
     x = np.log(size_ratio) if log else size_ratio
     y = np.log(mass_ratio) if log else mass_ratio
@@ -110,9 +113,10 @@ def phase_diagram(
         return PhaseDiagram(grid, empty, log)
     n = len(ends)
     ends = np.asarray(ends)[np.arange(max(64, 1 << (n - 1).bit_length())) % n]  # pad: few compiles
-    xs, lam = _refine(
-        base, *(jnp.asarray(e) for e in (ends[:, 0:2], ends[:, 2:4], ends[:, 4])), log
-    )
+    with unchecked():  # Λ between in-domain grid points
+        xs, lam = _refine(
+            base, *(jnp.asarray(e) for e in (ends[:, 0:2], ends[:, 2:4], ends[:, 4])), log
+        )
     xs, lam = np.asarray(xs)[:n], np.asarray(lam)[:n]
     if tol is None:
         tol = 1e-8 if lam.dtype == np.float64 else 1e-4

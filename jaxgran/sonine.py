@@ -52,7 +52,15 @@ from . import gas, tracer, transport
 from .checks import checked
 from .params import Params
 
-__all__ = ["MAX_DEGREE", "SETTLED", "Solution", "cooling_rate", "diffusion_matrix", "solve"]
+__all__ = [
+    "MAX_DEGREE",
+    "SETTLED",
+    "Solution",
+    "cooling_rate",
+    "diffusion_matrix",
+    "padded",
+    "solve",
+]
 
 MAX_DEGREE = 40
 """Highest total polynomial degree of a collision integrand (in the velocities) that the
@@ -407,14 +415,45 @@ def solve(p: Params, P: int = 4, P0: int | None = None, K: int | None = None) ->
     P = _order("P", P)
     P0 = _order("P0", P if P0 is None else P0)
     K = _order("K", P if K is None else K)
+    return _solution(p, (P, P0, K), (P, P0, K))
+
+
+def padded(p: Params, orders, top: int) -> Solution:
+    """:func:`solve` at the orders ``orders = (P, P0, K)`` (integers or integer arrays, each
+    in 1..``top``; traced under ``vmap``) in one program sized for ``top``: a, b and beta are
+    padded with zeros beyond their orders, and ``Solution.P = P0 = K = top`` give the padded
+    sizes. One compilation then serves every order (``vmap`` it over points and orders); the
+    values equal :func:`solve`'s to rounding (the rules of the top order integrate the lower
+    orders' moments exactly too). Traced orders outside 1..top are not checked."""
+    top = _order("top", top)
+    for name, k in zip(("P", "P0", "K"), orders):
+        if not isinstance(k, jax.core.Tracer) and not np.all(
+            (1 <= np.asarray(k)) & (np.asarray(k) <= top)
+        ):
+            raise ValueError(f"{name} must be a Sonine order in 1..top = {top}, got {k!r}")
+    return _padded(p, tuple(jnp.asarray(k) for k in orders), top)
+
+
+@checked(compiled=True, static_argnames=("top",))
+def _padded(p: Params, orders, top: int) -> Solution:
+    return _solution(p, orders, (top,) * 3)
+
+
+def _solution(p: Params, orders, sizes) -> Solution:
+    """The :class:`Solution` at ``orders`` (ints, or traced ints ≤ ``sizes``) in unknowns of
+    ``sizes``; the lower orders for ``settled`` are one less in every series, none below 1."""
     ds1, g1 = gas.delta_star(p.alpha), tracer.gamma0(p)
-    z_gas, z_tr, beta, residual = _solve_orders(p, ds1, g1, P, P0, K)
-    if max(P, P0, K) > 1:
-        _, z_low, beta_low, _ = _solve_orders(
-            p, ds1, g1, max(P - 1, 1), max(P0 - 1, 1), max(K - 1, 1)
-        )
+    z_gas, z_tr, beta, residual = _solve_orders(p, ds1, g1, orders, sizes)
+    if all(isinstance(k, int) for k in orders):
+        lower = tuple(max(k - 1, 1) for k in orders)
+        if lower == orders:
+            z_low, beta_low = z_tr, beta
+        else:
+            _, z_low, beta_low, _ = _solve_orders(p, ds1, g1, lower, lower)
     else:
-        z_low, beta_low = z_tr, beta
+        _, z_low, beta_low, _ = _solve_orders(
+            p, ds1, g1, tuple(jnp.maximum(k - 1, 1) for k in orders), sizes
+        )
     gamma0, gamma0_lower = jnp.exp(z_tr[0]), jnp.exp(z_low[0])
     D0, D0_lower = gamma0 * beta[0], gamma0_lower * beta_low[0]
     finite = jnp.all(jnp.isfinite(jnp.concatenate([z_gas, z_tr, beta])))
@@ -435,30 +474,47 @@ def solve(p: Params, P: int = 4, P0: int | None = None, K: int | None = None) ->
         residual=residual,
         converged=finite & (residual < tol),
         settled=moved < SETTLED,
-        P=P,
-        P0=P0,
-        K=K,
+        P=sizes[0],
+        P0=sizes[1],
+        K=sizes[2],
     )
 
 
-def _solve_orders(p: Params, ds1, g1, P, P0, K):
-    """Gas HSS (Δ*, a), tracer HSS (log γ0, b), the K Sonine coefficients β of D0 and the
-    largest residual, at orders P, P0, K, by Newton's method from the first-Sonine Δ*, γ0."""
+def _pinned(residual, z, order):
+    """The equations of the unknowns z[i], i ≥ ``order``, replaced by z[i] = 0: a system
+    sized for a higher order solved at ``order`` (the identity when the order is the size)."""
+    if isinstance(order, int) and order == z.shape[0]:
+        return residual
+    return jnp.where(jnp.arange(z.shape[0]) < order, residual, z)
+
+
+def _solve_orders(p: Params, ds1, g1, orders, sizes):
+    """Gas HSS (Δ*, a), tracer HSS (log γ0, b), the Sonine coefficients β of D0 and the
+    largest residual, at ``orders`` (P, P0, K) in unknowns of ``sizes``, by Newton's method
+    from the first-Sonine Δ*, γ0."""
+    (P, P0, K), (nP, nP0, nK) = orders, sizes
     dtype = jnp.result_type(ds1, g1)
     zeros = functools.partial(jnp.zeros, dtype=dtype)
-    z_gas = _newton(
-        lambda z: _gas_residual(z, p.alpha, P), jnp.concatenate([ds1[None], zeros(P - 1)])
-    )
+
+    def gas_residual(z):
+        return _pinned(_gas_residual(z, p.alpha, nP), z, P)
+
+    z_gas = _newton(gas_residual, jnp.concatenate([ds1[None], zeros(nP - 1)]))
     a, d0 = z_gas[1:], p.lam * z_gas[0]  # Δ0* = λΔ* with the order-P Δ*
     g_coef = _coefficients(a, dtype)
-    z_tr = _newton(
-        lambda z: _tracer_residual(z, p, d0, g_coef, P0),
-        jnp.concatenate([jnp.log(g1)[None], zeros(P0 - 1)]),
-    )
-    matrix = diffusion_matrix(p, jnp.exp(z_tr[0]), a, K, d0)
-    beta = jnp.linalg.solve(matrix, _diffusion_source(z_tr[1:], K, dtype))
+
+    def tracer_residual(z):
+        return _pinned(_tracer_residual(z, p, d0, g_coef, nP0), z, P0)
+
+    z_tr = _newton(tracer_residual, jnp.concatenate([jnp.log(g1)[None], zeros(nP0 - 1)]))
+    matrix = diffusion_matrix(p, jnp.exp(z_tr[0]), a, nK, d0)
+    source = _diffusion_source(z_tr[1:], nK, dtype)
+    if not (isinstance(K, int) and K == nK):  # the leading K×K block, β_k = 0 beyond it
+        inside = jnp.arange(nK) < K
+        matrix = jnp.where(inside[:, None] & inside, matrix, jnp.eye(nK, dtype=dtype))
+        source = jnp.where(inside, source, 0.0)
+    beta = jnp.linalg.solve(matrix, source)
     residual = jnp.maximum(
-        jnp.max(jnp.abs(_gas_residual(z_gas, p.alpha, P))),
-        jnp.max(jnp.abs(_tracer_residual(z_tr, p, d0, g_coef, P0))),
+        jnp.max(jnp.abs(gas_residual(z_gas))), jnp.max(jnp.abs(tracer_residual(z_tr)))
     )
     return z_gas, z_tr, beta, residual

@@ -119,3 +119,13 @@ def test_cli_bad_input_one_line_error(args, text):
     assert "Traceback" not in out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and text in lines[0], out.stderr
+
+
+def test_unchecked_programs_hold_no_run_time_check():
+    """``checks.unchecked`` (for callers that checked their concrete inputs) traces no
+    ``error_if``: the program has no host callback, so JAX's disk cache can keep it."""
+    f = jax.jit(lambda a: jg.gamma0(jg.Params(alpha=a, mass_ratio=2.0)))
+    assert "callback" in f.lower(0.8).as_text()
+    with jg.checks.unchecked():
+        text = jax.jit(lambda a: jg.gamma0(jg.Params(alpha=a, alpha0=a, mass_ratio=2.0)))
+        assert "callback" not in text.lower(0.8).as_text()

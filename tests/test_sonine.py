@@ -164,3 +164,21 @@ def test_cli_sonine():
     bad = run_cli("coefficients", "--alpha", "0.8", "--sonine", "9")
     assert bad.returncode == 2 and "too high for the quadrature" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_padded_orders_equal_the_static_ones():
+    """One program for every order (the figures' ``sonine.padded``): pinning the unknowns
+    beyond an order at zero and integrating with the top order's rules gives the static
+    solve to rounding (those rules are exact for the lower orders' moments too), so the
+    figures' converged values moved by ~1e-15 when they switched to it."""
+    p = POINTS[0]
+    top = 2
+    for orders in ((1, 1, 1), (2, 2, 2), (2, 1, 2)):
+        s, ref = sonine.padded(p, orders, top), sonine.solve(p, *orders)
+        for name in ("delta_star", "gamma0", "D0", "D0_lower", "gamma0_lower"):
+            np.testing.assert_allclose(getattr(s, name), getattr(ref, name), rtol=1e-12)
+        np.testing.assert_allclose(s.a[: orders[0] - 1], ref.a, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(s.beta[: orders[2]], ref.beta, rtol=1e-12, atol=1e-14)
+        assert np.all(np.abs(s.a[orders[0] - 1 :]) < 1e-15) and bool(s.settled == ref.settled)
+    with pytest.raises(ValueError, match="P0 must be a Sonine order in 1..top = 2"):
+        sonine.padded(p, (1, 3, 1), top)
