@@ -374,6 +374,7 @@ def test_dsmc_cli_json_and_seed():
         "wall_s",
         "collisions_per_s",
         "startup_s",
+        "equilibration_s",
     }
     assert keys <= set(r) and r["collisions"] > 1000 and r["engine"] == "numba"
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers

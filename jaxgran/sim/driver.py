@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..checks import unchecked
 from . import checkpoint as ckpt
 
 # XLA's CPU backend hands some reductions to YNNPACK, whose per-call set-up outweighs the work of
@@ -120,16 +121,17 @@ def compiled_chunks(advance_jit, config):
 @dataclass(frozen=True)
 class Timing:
     """Where a run's wall time went: ``startup_s`` (initial states or the checkpoint read,
-    compilation or numba's cache load, equilibration), then ``sampling_s`` with ``collisions``
-    processed; ``wall_s`` is their sum."""
+    compilation or numba's cache load), ``equilibration_s``, then ``sampling_s`` with
+    ``collisions`` processed; ``wall_s`` is their sum."""
 
     startup_s: float
+    equilibration_s: float
     sampling_s: float
     collisions: int
 
     @property
     def wall_s(self):
-        return self.startup_s + self.sampling_s
+        return self.startup_s + self.equilibration_s + self.sampling_s
 
     @property
     def collisions_per_s(self):
@@ -158,7 +160,8 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
                 f"the checkpoint {resume.path} is {done} ticks into its run, past the "
                 f"collision_times={collision_times:g} asked for ({n_total} ticks)"
             )
-    state = sim.advance(state, 0)  # compiles (or loads numba's cache) before any clock
+    state = jax.block_until_ready(sim.advance(state, 0))  # compiles (or loads numba's cache)
+    t_ready = time.perf_counter()
     sampling = done >= n_equil
     t_sample, c_sample = (time.perf_counter(), sim.collisions(state)) if sampling else (None, 0)
     try:
@@ -181,8 +184,9 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
     t_end = time.perf_counter()
     if progress:
         sys.stderr.write("\n")
-    t_sample = t_end if t_sample is None else t_sample
-    timing = Timing(t_sample - t0, t_end - t_sample, sim.collisions(state) - c_sample)
+    t_sample = t_end if t_sample is None else max(t_sample, t_ready)
+    timing = Timing(t_ready - t0, t_sample - t_ready, t_end - t_sample,
+                    sim.collisions(state) - c_sample)  # fmt: skip
     return state, timing
 
 
@@ -220,20 +224,21 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
         saved.check(header)
     state_size = replicas * n_points * (config.particles + config.tracers) * 400
     check_memory(state_size, f"the {name.upper()} state")
-    state, timing = simulate(
-        simulator(config),
-        points,
-        n_points,
-        replicas=replicas,
-        key=key,
-        equilibration=equilibration,
-        collision_times=collision_times,
-        chunk_collisions=chunk_collisions,
-        checkpoint=checkpoint,
-        resume=saved,
-        progress=progress,
-        header=header,
-    )
+    with unchecked():  # the points are checked: programs with no run-time check, kept on disk
+        state, timing = simulate(
+            simulator(config),
+            points,
+            n_points,
+            replicas=replicas,
+            key=key,
+            equilibration=equilibration,
+            collision_times=collision_times,
+            chunk_collisions=chunk_collisions,
+            checkpoint=checkpoint,
+            resume=saved,
+            progress=progress,
+            header=header,
+        )
     return points, n_points, config, state, timing
 
 
@@ -251,8 +256,9 @@ def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
 def results(state, points, n_points, measure, timing: Timing, engine, extra=None):
     """Per point: ``measure(state of the point)`` plus ``theory_D0`` (first Sonine, Eq. 4.4),
     ``extra(point)``, the ``engine`` and the run's timing: ``wall_s`` (the whole run),
-    ``startup_s`` (compilation or cache load and equilibration) and ``collisions_per_s`` (every
-    point and replica's collisions over the sampling phase's wall time)."""
+    ``startup_s`` (initial states, compilation or cache load), ``equilibration_s`` and
+    ``collisions_per_s`` (every point and replica's collisions over the sampling phase's wall
+    time)."""
     from ..transport import D0
 
     out = []
@@ -260,6 +266,7 @@ def results(state, points, n_points, measure, timing: Timing, engine, extra=None
         r = measure(si)
         r.update(theory_D0=float(D0(pi)), **(extra(pi) if extra else {}))
         r.update(engine=engine, wall_s=timing.wall_s, startup_s=timing.startup_s,
+                 equilibration_s=timing.equilibration_s,
                  collisions_per_s=timing.collisions_per_s)  # fmt: skip
         out.append(r)
     return out

@@ -138,7 +138,8 @@ def run(
     ("numba", "jax"; default numba on a CPU, jax on an accelerator). Returns
     ``(results, state, config)``; ``results`` is a list (one dict per point) of
     :func:`measure` outputs plus ``theory_D0`` (first Sonine, Eq. 4.4) and the timing
-    (:func:`jaxgran.sim.driver.results`: ``wall_s``, ``startup_s``, ``collisions_per_s`` over
+    (:func:`jaxgran.sim.driver.results`: ``wall_s``, ``startup_s``, ``equilibration_s``,
+    ``collisions_per_s`` over
     the sampling phase).
 
     ``checkpoint``: file written after every chunk (and on KeyboardInterrupt, which is then
