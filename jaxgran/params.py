@@ -6,8 +6,10 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["FIELDS", "Params"]
+__all__ = ["DESCRIPTIONS", "FIELDS", "Params"]
 
 
 @jax.tree_util.register_dataclass
@@ -70,6 +72,23 @@ class Params:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
 
+    def broadcast(self) -> Params:
+        """A copy whose fields (all but an unset ``alpha0``) are arrays of one shape, the
+        scalars repeated: the ``Params`` that ``jax.vmap`` maps over. Fields whose shapes do
+        not broadcast raise ``ValueError`` naming them.
+
+        >>> Params(alpha=jnp.array([0.7, 0.9]), lam=2.0).broadcast().lam.tolist()
+        [2.0, 2.0]
+        """
+        values = {f: jnp.asarray(v) for f in FIELDS if (v := getattr(self, f)) is not None}
+        shapes = {f: v.shape for f, v in values.items()}
+        try:
+            shape = np.broadcast_shapes(*shapes.values())
+        except ValueError:
+            fields = ", ".join(f"{f} {s}" for f, s in shapes.items() if s)
+            raise ValueError(f"Params fields of shapes that do not broadcast: {fields}") from None
+        return self.replace(**{f: jnp.broadcast_to(v, shape) for f, v in values.items()})
+
     @property
     def M(self):
         """M = m/(m + m0) = 1/(1 + μ), Eq. (2.2.3)."""
@@ -88,3 +107,14 @@ class Params:
 
 FIELDS = tuple(f.name for f in dataclasses.fields(Params) if not f.metadata.get("static"))
 """The names of the fields of :class:`Params` that are pytree leaves (all but ``d``)."""
+
+DESCRIPTIONS = {
+    "alpha": ("α", "gas–gas coefficient of restitution"),
+    "alpha0": ("α0", "tracer–gas coefficient of restitution"),
+    "size_ratio": ("ω", "size ratio σ0/σ"),
+    "mass_ratio": ("μ", "mass ratio m0/m"),
+    "phi": ("φ", "solid fraction π n σ²/4"),
+    "lam": ("λ", "Δ0/Δ"),
+    "gstar": ("g*", "reduced gravity (6.2)"),
+}
+"""(symbol, meaning) of every field of :data:`FIELDS` (the table of :class:`Params`)."""

@@ -49,6 +49,7 @@ import numpy as np
 from jax import lax
 
 from . import gas, tracer, transport
+from ._record import Record, entry
 from .checks import checked
 from .params import Params
 
@@ -338,61 +339,59 @@ def _static(**kw):
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
-class Solution:
-    """The converged theory at one parameter point (a pytree: batched under ``vmap``).
-
-    ==============  ==========================================================
-    delta_star      Δ*, from the order-P gas equations (no longer Eq. 1.17)
-    a               (a2, …, aP), the gas's Sonine coefficients; a2 is the kurtosis
-    gamma0          γ0 = T0/T, from the order-P0 tracer equations
-    b               (b2, …, bP0), the tracer's Sonine coefficients
-    D0              D0* = γ0 β_0 at order K (the paper's reduction, Eq. 4.4)
-    beta            the K Sonine coefficients of B0, normalized so that β_0 = D0*/γ0
-    delta_star_1    Δ* of Eq. (1.17), γ0 of Eq. (2.6.2), D0* of Eq. (4.4):
-    gamma0_1        the first-Sonine (paper's) values beside the converged ones
-    D0_1
-    gamma0_lower    γ0 and D0* one order lower in every series (P − 1, P0 − 1, K − 1,
-    D0_lower        none below 1): the last step of the approach in the order
-    residual        the largest |equation| left by Newton's method
-    converged       residual at rounding level and every value finite
-    settled         the truncation has converged: γ0 and D0* moved by less than
-                    ``SETTLED`` (1%) from the lower orders
-    P, P0, K        the orders (static)
-    ==============  ==========================================================
+class Solution(Record):
+    """The converged theory at one parameter point (a pytree: batched under ``vmap``); a
+    read-only mapping of its array fields as :class:`~jaxgran.Coefficients` is
+    (``s["D0"]``, ``dict(s)``), each with its symbol and meaning:
     """
 
-    delta_star: jax.Array
-    a: jax.Array
-    gamma0: jax.Array
-    b: jax.Array
-    D0: jax.Array
-    beta: jax.Array
-    delta_star_1: jax.Array
-    gamma0_1: jax.Array
-    D0_1: jax.Array
-    gamma0_lower: jax.Array
-    D0_lower: jax.Array
-    residual: jax.Array
-    converged: jax.Array
-    settled: jax.Array
+    delta_star: jax.Array = entry("Δ*", "from the order-P gas equations (not Eq. 1.17)")
+    a: jax.Array = entry("a_p", "(a2, …, aP), the gas's Sonine coefficients; a2 the kurtosis")
+    gamma0: jax.Array = entry("γ0", "T0/T, from the order-P0 tracer equations")
+    b: jax.Array = entry("b_p", "(b2, …, bP0), the tracer's Sonine coefficients")
+    D0: jax.Array = entry("D0*", "γ0 β_0 at order K (the paper's reduction, Eq. 4.4)")
+    beta: jax.Array = entry("β_k", "the K Sonine coefficients of B0, β_0 = D0*/γ0")
+    delta_star_1: jax.Array = entry("Δ*[1]", "Δ* of Eq. (1.17), first Sonine")
+    gamma0_1: jax.Array = entry("γ0[1]", "γ0 of Eq. (2.6.2), first Sonine")
+    D0_1: jax.Array = entry("D0*[1]", "D0* of Eq. (4.4), first Sonine")
+    gamma0_lower: jax.Array = entry("γ0[−1]", "γ0 one order lower in every series (≥ 1)")
+    D0_lower: jax.Array = entry("D0*[−1]", "D0* one order lower in every series (≥ 1)")
+    residual: jax.Array = entry("|r|", "the largest |equation| left by Newton's method")
+    converged: jax.Array = entry("ok", "residual at rounding level and every value finite")
+    settled: jax.Array = entry("settled", f"γ0, D0* moved < {SETTLED:.0%} from the lower orders")
     P: int = _static()
     P0: int = _static()
     K: int = _static()
 
     @property
     def flags(self) -> list[str]:
-        """Why a (scalar) solution is not to be trusted; empty when it is."""
+        """Why a solution is not to be trusted, one sentence each; empty when it is. On a
+        batch, a sentence covers every point it applies to (needs concrete values)."""
         out = []
-        if not bool(self.converged):
-            out.append(f"Newton did not converge (residual {float(self.residual):.2g})")
-        if not bool(self.settled):
-            moved = max(abs(float(self.D0 / self.D0_lower) - 1),
-                        abs(float(self.gamma0 / self.gamma0_lower) - 1))  # fmt: skip
+        converged, settled = np.asarray(self.converged), np.asarray(self.settled)
+        where = lambda bad: f" at {bad.sum()} of {bad.size} points" if bad.ndim else ""
+        if not converged.all():
+            bad = ~converged
+            worst = float(np.max(np.where(bad, np.asarray(self.residual), -np.inf)))
+            out.append(f"Newton did not converge{where(bad)} (residual {worst:.2g})")
+        if not settled.all():
+            bad = ~settled
+            moved = np.maximum(np.abs(np.asarray(self.D0 / self.D0_lower) - 1),
+                               np.abs(np.asarray(self.gamma0 / self.gamma0_lower) - 1))  # fmt: skip
             out.append(
-                f"not converged in the order: D0* or gamma0 moved by {moved:.1%} from one "
-                "order lower; raise the order"
+                f"not converged in the order{where(bad)}: D0* or gamma0 moved by "
+                f"{'up to ' if bad.ndim else ''}{float(np.max(np.where(bad, moved, 0))):.1%} "
+                "from one order lower; raise the order"
             )
         return out
+
+
+Solution.__doc__ += (
+    "".join(
+        f"\n    {k:<14}{symbol:<9}{doc}" for k, (symbol, doc) in Solution.descriptions().items()
+    )
+    + "\n    P, P0, K      the orders (static)\n"
+)
 
 
 @checked(compiled=True, static_argnames=("P", "P0", "K"))

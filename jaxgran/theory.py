@@ -1,12 +1,13 @@
 """All the reduced quantities of the theory at one parameter point, from one root solve."""
 
 import dataclasses
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import jax
 
 from . import gas, tracer, transport
+from ._record import Record
+from ._record import entry as _entry
 from .checks import checked
 from .params import Params
 from .segregation import thermal_diffusion_factor
@@ -14,13 +15,9 @@ from .segregation import thermal_diffusion_factor
 __all__ = ["Coefficients", "DESCRIPTIONS", "KEYS", "coefficients"]
 
 
-def _entry(symbol, doc):
-    return field(metadata=dict(symbol=symbol, doc=doc))
-
-
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
-class Coefficients(Mapping):
+class Coefficients(Record):
     """Every reduced quantity of the theory at one parameter point (a pytree: batched under
     ``vmap``); also a read-only mapping, so ``c["D0"]``, ``c.items()`` and ``dict(c)`` work.
     The fields, each with its symbol and meaning in ``dataclasses.fields(Coefficients)``:
@@ -46,24 +43,11 @@ class Coefficients(Mapping):
     DTtilde: jax.Array = _entry("D̃T*", "dilute limit (4.21)")
     Lambda: jax.Array = _entry("Λ", "thermal diffusion factor (6.3); Λ/|g*| if |g*| = inf")
 
-    def __getitem__(self, key):
-        if key not in KEYS:
-            raise KeyError(key)
-        return getattr(self, key)
-
-    def __iter__(self):
-        return iter(KEYS)
-
-    def __len__(self):
-        return len(KEYS)
-
 
 KEYS = tuple(f.name for f in dataclasses.fields(Coefficients))
 """The names of the :class:`Coefficients` fields, in order."""
 
-DESCRIPTIONS = {
-    f.name: (f.metadata["symbol"], f.metadata["doc"]) for f in dataclasses.fields(Coefficients)
-}
+DESCRIPTIONS = Coefficients.descriptions()
 """(symbol, meaning) of every coefficient, for tables and the command line."""
 Coefficients.__doc__ += "".join(
     f"\n    {k:<12}{symbol:<13}{doc}" for k, (symbol, doc) in DESCRIPTIONS.items()

@@ -129,3 +129,16 @@ def test_unchecked_programs_hold_no_run_time_check():
     with jg.checks.unchecked():
         text = jax.jit(lambda a: jg.gamma0(jg.Params(alpha=a, alpha0=a, mass_ratio=2.0)))
         assert "callback" not in text.lower(0.8).as_text()
+
+
+def test_mixed_scalar_and_array_fields_broadcast_or_name_the_fields():
+    import jax.numpy as jnp
+
+    mixed = jg.Params(alpha=jnp.array([0.7, 0.9]), mass_ratio=2.0, lam=jnp.array([1.0, 2.0]))
+    out = jax.vmap(jg.gamma0)(mixed.broadcast())
+    for k in range(2):
+        ref = jg.gamma0(jg.Params(alpha=[0.7, 0.9][k], mass_ratio=2.0, lam=[1.0, 2.0][k]))
+        np.testing.assert_allclose(out[k], ref, rtol=1e-13)
+    assert mixed.broadcast().alpha0 is None  # an unset alpha0 still follows alpha
+    with pytest.raises(ValueError, match=r"do not broadcast: alpha \(2,\), phi \(3,\)"):
+        jg.Params(alpha=jnp.array([0.7, 0.9]), phi=jnp.zeros(3)).broadcast()

@@ -363,6 +363,7 @@ def test_dsmc_cli_json_and_seed():
     ]
     out = run_cli(*args)
     assert out.returncode == 0, out.stderr
+    assert "\r" not in out.stderr and "ticks (100%)" in out.stderr  # progress lines, no \r
     r = json.loads(out.stdout)
     keys = {
         "D0",

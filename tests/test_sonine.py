@@ -125,6 +125,17 @@ def test_bad_input():
         sonine.solve(p.replace(alpha=1.5), 2)
 
 
+def test_solution_is_a_mapping_and_flags_batches():
+    unsettled = sonine.solve(jg.Params(alpha=0.5, mass_ratio=0.01, lam=10.0), 2)
+    fine = sonine.solve(jg.Params(alpha=0.95, mass_ratio=4.0), 2)
+    assert unsettled["D0"] == unsettled.D0 and list(unsettled)[:3] == ["delta_star", "a", "gamma0"]
+    assert set(dict(fine)) == set(sonine.Solution.descriptions()) and "P" not in fine
+    batch = jax.tree_util.tree_map(lambda *x: np.stack(x), unsettled, fine, fine)
+    (flag,) = batch.flags
+    assert "at 1 of 3 points" in flag and f"{unsettled.flags[0].split('by ')[1][:5]}" in flag
+    assert fine.flags == [] and jax.tree_util.tree_map(lambda x: x[1:], batch).flags == []
+
+
 def test_unsettled_truncation_is_flagged():
     """A hot, light tracer (λ = 10, μ = 0.01): D0* still moves by several % per order."""
     s = sonine.solve(jg.Params(alpha=0.5, mass_ratio=0.01, lam=10.0), 3)

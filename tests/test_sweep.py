@@ -35,6 +35,27 @@ def test_scalar_function_and_labels():
     np.testing.assert_array_equal(ds["mass_ratio"], np.geomspace(0.1, 10, 5))
 
 
+def test_sweep_along_a_path_is_one_dimension_with_true_labels():
+    w = np.array([0.5, 1.0, 2.0])
+    ds = jg.sweep(jg.coefficients, BASE, along={"size_ratio": w, "mass_ratio": w**2},
+                  alpha=[0.3, 0.7])  # fmt: skip
+    assert ds["D0"].dims == ("size_ratio", "alpha")
+    assert ds["mass_ratio"].dims == ("size_ratio",)
+    np.testing.assert_array_equal(ds["mass_ratio"], w**2)
+    assert "size_ratio" not in ds.attrs and "mass_ratio" not in ds.attrs
+    assert ds.attrs == {"alpha0": 0.8, "phi": 0.0, "lam": 0.5, "gstar": -1.0}
+    for i in range(w.size):
+        for j, a in enumerate([0.3, 0.7]):
+            ref = jg.coefficients(BASE.replace(size_ratio=w[i], mass_ratio=w[i] ** 2, alpha=a))
+            np.testing.assert_allclose(ds["D0"].values[i, j], ref["D0"], rtol=1e-12)
+    assert all(ds[k].attrs["long_name"] and ds[k].attrs["units"] == "1" for k in ds.data_vars)
+    assert ds["Lambda"].attrs["symbol"] == "Λ" and ds["mass_ratio"].attrs["symbol"] == "μ"
+    named = jg.sweep(jg.D0, BASE, along={"size_ratio": w, "mass_ratio": w**2}, dim="path")
+    assert named["value"].dims == ("path",) and named["value"].attrs["symbol"] == "D0*"
+    with pytest.raises(ValueError, match="one length, got size_ratio 3, mass_ratio 2"):
+        jg.sweep(jg.D0, BASE, along={"size_ratio": w, "mass_ratio": [1.0, 2.0]})
+
+
 def test_sweep_bad_input():
     with pytest.raises(ValueError, match="unknown sweep axes"):
         jg.sweep(jg.D0, jg.Params(), omega=[1.0])

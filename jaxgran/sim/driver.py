@@ -9,7 +9,6 @@ import functools
 import importlib
 import math
 import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._progress import Progress
 from ..checks import unchecked
 from . import checkpoint as ckpt
 
@@ -147,6 +147,7 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
     ``checkpoint`` is saved (with ``header``) after every chunk and on KeyboardInterrupt, which
     is raised again. Returns (state, :class:`Timing`)."""
     t0 = time.perf_counter()
+    shown = Progress() if progress else None
     n_equil = int(round(equilibration * sim.ticks_per_tau))
     n_total = n_equil + int(round(collision_times * sim.ticks_per_tau))
     chunk = max(1, int(round(chunk_collisions * sim.ticks_per_tau)))
@@ -174,16 +175,17 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
                 t_sample, c_sample = time.perf_counter(), 0
             if checkpoint is not None:
                 ckpt.save(checkpoint, state, done, header)
-            if progress:
-                _progress(sim, state, done, n_total, t0, t_sample, c_sample)
+            if shown:
+                shown.update(done / n_total, _progress(sim, state, done, n_total, t0, t_sample,
+                                                       c_sample))  # fmt: skip
     except KeyboardInterrupt:
         if checkpoint is not None:  # the last whole chunk's state: resuming repeats no tick
             ckpt.save(checkpoint, state, done, header)
         raise
     jax.block_until_ready(state)
     t_end = time.perf_counter()
-    if progress:
-        sys.stderr.write("\n")
+    if shown:
+        shown.close()
     t_sample = t_end if t_sample is None else max(t_sample, t_ready)
     timing = Timing(t_ready - t0, t_sample - t_ready, t_end - t_sample,
                     sim.collisions(state) - c_sample)  # fmt: skip
@@ -249,8 +251,8 @@ def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
     else:
         rate = (sim.collisions(state) - c_sample) / max(now - t_sample, 1e-9)
         phase = f"{rate:,.3g} collisions/s"
-    sys.stderr.write(f"\r{sim.name}: {done}/{n_total} ticks ({100 * done / n_total:.0f}%), "
-                     f"{now - t0:.1f} s, {phase}   ")  # fmt: skip
+    return (f"{sim.name}: {done}/{n_total} ticks ({100 * done / n_total:.0f}%), "
+            f"{now - t0:.1f} s, {phase}")  # fmt: skip
 
 
 def results(state, points, n_points, measure, timing: Timing, engine, extra=None):
