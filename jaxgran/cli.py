@@ -185,7 +185,9 @@ def _phase_diagram(args):
     mg = diagram.marginal
     print(
         f"{out}.png, {out}.csv ({L.size} points), {out}_marginal.csv "
-        f"({int(mg.converged.sum())} refined Λ = 0 points on {mg.branch.nunique()} branch(es), "
+        f"({int(mg.converged.sum())} refined Λ = 0 points on "
+        f"{mg[~mg.artefact].branch.nunique()} branch(es), "
+        f"{mg[mg.artefact].branch.nunique()} short one(s) inside the breakdown region, "
         f"{int((~mg.converged).sum())} sign changes without a zero)"
     )
 

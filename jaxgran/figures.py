@@ -158,6 +158,8 @@ def _marginal_rows(label, panel, series, base, diagram):
             mass_ratio=r.mass_ratio,
             Lambda=r.Lambda,
             converged=bool(r.converged),
+            breakdown=bool(r.breakdown),
+            artefact=bool(r.artefact),
         )
         for r in diagram.marginal.itertuples()
     ]

@@ -19,14 +19,16 @@ from .params import Params
 from .segregation import thermal_diffusion_factor
 from .transport import relaxation_gaps
 
-__all__ = ["PhaseDiagram", "phase_diagram", "plot_phase_diagram"]
+__all__ = ["ARTEFACT_POINTS", "PhaseDiagram", "phase_diagram", "plot_phase_diagram"]
 
 
 class PhaseDiagram(NamedTuple):
     """``grid``: Λ and the two relaxation gaps over (size_ratio, mass_ratio);
-    ``marginal``: the refined Λ = 0 points (columns ``branch, size_ratio, mass_ratio,
-    Lambda, converged, along``), ``converged`` False where the refinement did not reach
-    |Λ| < tol (a sign change through a pole of Λ, not a zero); ``log``: log coordinates."""
+    ``marginal``: the refined Λ = 0 points, one per grid edge (columns ``branch,
+    size_ratio, mass_ratio, Lambda, converged, along, breakdown, artefact``), ``converged``
+    False where the refinement did not reach |Λ| < tol (a sign change through a pole of Λ,
+    not a zero), ``breakdown`` where a relaxation gap is negative, ``artefact`` on a short
+    branch wholly in that region (:data:`ARTEFACT_POINTS`); ``log``: log coordinates."""
 
     grid: xr.Dataset
     marginal: pd.DataFrame
@@ -58,9 +60,18 @@ def _refine(base, a, b, t0, log):
         s = jnp.sign(lam(jnp.zeros_like(t0)))
         t = bracketed_root(lambda t: s * lam(t), t0, 0.0, 1.0)
         x = a + t * (b - a)
-        return (jnp.exp(x) if log else x), lam(t)
+        x = jnp.exp(x) if log else x
+        gaps = relaxation_gaps(base.replace(size_ratio=x[0], mass_ratio=x[1]))
+        return x, lam(t), jnp.minimum(*gaps)
 
     return jax.vmap(one)(a, b, t0)
+
+
+ARTEFACT_POINTS = 16
+"""A branch of fewer marginal points than this (one point per grid edge it crosses: a loop
+around fewer than 4×4 grid cells) that lies wholly where a relaxation gap is negative (the
+theory's breakdown region) is flagged ``artefact``: sign changes of Λ between its poles
+there, not a segregation boundary."""
 
 
 def phase_diagram(
@@ -89,7 +100,7 @@ def phase_diagram(
     y = np.log(mass_ratio) if log else mass_ratio
     lines = contourpy.contour_generator(x=x, y=y, z=L.T).lines(0.0)
 
-    rows, ends = [], []
+    rows, ends, seen = [], [], set()
     for branch, line in enumerate(lines):
         if len(line) > 1 and np.array_equal(line[0], line[-1]):
             line = line[:-1]  # a closed loop repeats its first vertex
@@ -104,20 +115,23 @@ def phase_diagram(
                 i = int(np.clip(np.searchsorted(x, vx) - 1, 0, x.size - 2))
                 a, b, along = (x[i], y[j]), (x[i + 1], y[j]), "size_ratio"
                 t0 = (vx - x[i]) / (x[i + 1] - x[i])
+            if (*a, *b) in seen:  # two branches through one grid edge: one point
+                continue
+            seen.add((*a, *b))
             rows.append((branch, along))
             ends.append((*a, *b, np.clip(t0, 0.0, 1.0)))
     if not rows:  # no Λ = 0 crossing on the grid: an empty table with the same columns
         dtypes = dict(branch=int, size_ratio=float, mass_ratio=float, Lambda=float,
-                      converged=bool, along=str)  # fmt: skip
+                      converged=bool, along=str, breakdown=bool, artefact=bool)  # fmt: skip
         empty = pd.DataFrame({c: pd.Series(dtype=t) for c, t in dtypes.items()})
         return PhaseDiagram(grid, empty, log)
     n = len(ends)
     ends = np.asarray(ends)[np.arange(max(64, 1 << (n - 1).bit_length())) % n]  # pad: few compiles
     with unchecked():  # Λ between in-domain grid points
-        xs, lam = _refine(
+        xs, lam, gap = _refine(
             base, *(jnp.asarray(e) for e in (ends[:, 0:2], ends[:, 2:4], ends[:, 4])), log
         )
-    xs, lam = np.asarray(xs)[:n], np.asarray(lam)[:n]
+    xs, lam, gap = np.asarray(xs)[:n], np.asarray(lam)[:n], np.asarray(gap)[:n]
     if tol is None:
         tol = 1e-8 if lam.dtype == np.float64 else 1e-4
     marginal = pd.DataFrame(
@@ -128,8 +142,12 @@ def phase_diagram(
             Lambda=lam,
             converged=np.abs(lam) < tol,
             along=[r[1] for r in rows],
+            breakdown=gap < 0,
         )
     )
+    size = marginal.groupby("branch").branch.transform("size")
+    inside = marginal.groupby("branch").breakdown.transform("all")
+    marginal["artefact"] = (size < ARTEFACT_POINTS) & inside
     return PhaseDiagram(grid, marginal, log)
 
 
@@ -142,7 +160,8 @@ def plot_phase_diagram(
     """Draw ``diagram`` on the matplotlib axes ``ax``: shaded BNE (Λ > 0) and RBNE (Λ < 0)
     regions, the converged marginal branches as lines, failed refinements as crosses, and
     hatched the region where a relaxation gap (:func:`jaxgran.relaxation_gaps`) is negative:
-    there the tracer relaxes more slowly than the gas and the first-order theory breaks down."""
+    there the tracer relaxes more slowly than the gas and the first-order theory breaks down.
+    Branches flagged ``artefact`` (short, wholly in that region) are drawn faintly."""
     g = diagram.grid
     w, m = g["size_ratio"].values, g["mass_ratio"].values
     if shade:
@@ -157,7 +176,7 @@ def plot_phase_diagram(
             ax.contourf(w, m, gap, levels=[gap.min() - 1, 0], colors="none", hatches=["////"])
             ax.contour(w, m, gap, levels=[0.0], colors="0.35", linewidths=0.8)
     mg = diagram.marginal
-    for k, (_, branch) in enumerate(mg[mg.converged].groupby("branch")):
+    for k, (_, branch) in enumerate(mg[mg.converged & ~mg.artefact].groupby("branch")):
         ax.plot(
             branch.size_ratio,
             branch.mass_ratio,
@@ -165,6 +184,8 @@ def plot_phase_diagram(
             linestyle=linestyle,
             label=label if k == 0 else None,
         )
+    for _, branch in mg[mg.converged & mg.artefact].groupby("branch"):  # faint: not a boundary
+        ax.plot(branch.size_ratio, branch.mass_ratio, color=color, lw=0.5, alpha=0.3)
     failed = mg[~mg.converged]
     if len(failed):
         ax.plot(

@@ -66,6 +66,23 @@ def test_several_branches_found():
     assert len(at_w) >= 2
 
 
+def test_marginal_points_are_unique_and_artefacts_flagged():
+    """fig_seg3(b)'s case: several tiny loops around the poles inside the breakdown region."""
+    _, d = CASES[1], phase_diagram(CASES[1], W, M)
+    mg = d.marginal
+    assert not mg.duplicated(["size_ratio", "mass_ratio"]).any()
+    for r in mg.sample(8, random_state=1).itertuples():
+        at = CASES[1].replace(size_ratio=r.size_ratio, mass_ratio=r.mass_ratio)
+        gaps = jg.relaxation_gaps(at)
+        assert r.breakdown == (min(float(g) for g in gaps) < 0)
+    sizes = mg.groupby("branch").size()
+    flagged = mg[mg.artefact].branch.unique()
+    assert len(flagged) >= 1 and all(sizes[b] < jg.phase.ARTEFACT_POINTS for b in flagged)
+    assert mg[mg.artefact].breakdown.all()
+    kept = mg[~mg.artefact]
+    assert kept.converged.sum() > 10 and kept.groupby("branch").size().max() >= 16
+
+
 def test_marginal_curve_is_differentiable():
     """The refined mass ratio moves with alpha as implicit differentiation predicts."""
     import jax
