@@ -84,7 +84,7 @@ def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -
     module = engine_module(name, engine)
     return Simulator(
         name=name,
-        init=lambda q, k: init(q, config, k),
+        init=_bound(init, config),
         advance=module.chunked(config),
         fresh=lambda s: _fresh_batch(s, fresh, config),
         collisions=collisions,
@@ -96,6 +96,13 @@ def engine_module(name, engine):
     """The module ``jaxgran.sim.<name>.<engine>_engine`` (None: :func:`default_engine`),
     imported on first use (numba only when asked for)."""
     return importlib.import_module(f"{__package__}.{name}.{check_engine(engine)}_engine")
+
+
+@functools.lru_cache(maxsize=32)
+def _bound(init, config):
+    """``init(·, config, ·)``, the same function for equal configs, so that the compiled initial
+    states of :func:`initial_states` serve every run at that config."""
+    return lambda q, k: init(q, config, k)
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
@@ -340,7 +347,14 @@ def initial_states(init, points, n_points, replicas, key):
     keys = jax.random.split(jax.random.PRNGKey(key), n_points * replicas)
     keys = keys.reshape(n_points, replicas, -1)
     pj = jax.tree_util.tree_map(jnp.asarray, points)
-    return jax.jit(jax.vmap(jax.vmap(init, (None, 0))))(pj, keys)
+    return _batched(init)(pj, keys)
+
+
+@functools.lru_cache(maxsize=32)
+def _batched(init):
+    """``init`` over (points, replicas), compiled once per ``init`` (~4 s on a CPU, most of a
+    small run's start-up): a sweep or campaign of runs at one config pays it once."""
+    return jax.jit(jax.vmap(jax.vmap(init, (None, 0))))
 
 
 def per_point(state, points, n_points):
