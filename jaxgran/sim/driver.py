@@ -76,17 +76,21 @@ class Simulator:
     ticks_per_tau: int
 
 
-def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -> Simulator:
+def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
+              init_config=None) -> Simulator:  # fmt: skip
     """The :class:`Simulator` of ``engine`` (None: :func:`default_engine`) for the simulator
     package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
     provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
-    key)`` and ``fresh(s, config)`` of one replica."""
+    key)`` and ``fresh(s, config)`` of one replica. ``init_config``: the config ``init`` and
+    ``fresh`` are given (default ``config``), one that leaves out the fields they do not read,
+    so that runs whose configs differ only there share their compiled programs."""
     module = engine_module(name, engine)
+    shared = config if init_config is None else init_config
     return Simulator(
         name=name,
-        init=_bound(init, config),
+        init=_bound(init, shared),
         advance=module.chunked(config),
-        fresh=lambda s: _fresh_batch(s, fresh, config),
+        fresh=lambda s: _fresh_batch(s, fresh, shared),
         collisions=collisions,
         ticks_per_tau=ticks_per_tau,
     )

@@ -36,6 +36,8 @@ and the tracers, the distributions that :mod:`jaxgran.sonine` predicts.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 
@@ -110,6 +112,9 @@ def simulator(config: Config, engine=None) -> Simulator:
         fresh=fresh,
         collisions=_collisions,
         ticks_per_tau=config.steps_per_collision,
+        # init and fresh do not read the chunk widths, which follow μ and ω: one compile
+        # (~8 s on a CPU) serves every point of a mass- or size-ratio sweep
+        init_config=dataclasses.replace(config, width_gg=0, width_tg=0),
     )
 
 

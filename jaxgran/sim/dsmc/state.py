@@ -116,12 +116,15 @@ BINS, C2_MAX = 30, 6.0
 e^{−c²}[1 + Σ a_p S_p(c²)] in 2-D (Sonine expansion), so the bins read it directly."""
 
 
+_gamma0 = jax.jit(tracer.gamma0)  # compiled: eager, its root solve costs ~0.3 s per run
+
+
 def _typical_speeds(p, particles, tracers):
     """Speeds (units v0 = 1) that the largest of N gas (N0 tracer) speeds stays below in all
     but ~4% of steps: |v|² is exponential with mean 1 (γ0/μ for tracers), and the largest of N
     such has mean ln N + 0.58 and standard deviation 1.28 (Gumbel); the speeds are at its mean
     + 2 standard deviations, and the chunk widths are set there."""
-    g0 = np.asarray(tracer.gamma0(p))
+    g0 = np.asarray(_gamma0(p))
     v_gas = math.sqrt(math.log(particles) + 0.58 + 2 * 1.28)
     v_tr = np.sqrt(g0 / np.asarray(p.mass_ratio) * (math.log(tracers) + 0.58 + 2 * 1.28))
     return v_gas, v_tr
