@@ -554,6 +554,16 @@ def build_parser():
     fitp.add_argument("--seed", type=int, default=0, help="draws the extra starting points")
     fitp.add_argument("--json", action="store_true", help="print one JSON object")
     fitp.set_defaults(run=_fit)
+
+    from .campaign import command as campaign
+
+    camp = sub.add_parser(
+        "campaign",
+        allow_abbrev=False,
+        help="a sweep of DSMC or MD runs on Dask, resumable (docs/campaigns.md)",
+    )
+    campaign.add_arguments(camp)
+    camp.set_defaults(run=campaign.main)
     return parser
 
 

@@ -15,14 +15,22 @@ from .plan import RESULTS_VERSION, read, tasks
 _RUN_THEORY = ("theory_D0", "theory_p_star", "theory_delta_star")
 
 
-def load(store, plan, *, theory=True):
+SONINE_ORDER = 6
+"""P = P0 = K of the converged theory beside the runs (as in the figures)."""
+
+
+def load(store, plan, *, theory=True, sonine=SONINE_ORDER):
     """The results in ``store`` of ``plan`` as a Dataset with one dimension per grid axis (in the
     plan's order; none for a plan without a grid): every scalar of the run's results (``D0``,
     ``D0_err``, ``gamma0``, ``delta_star``, ``a2``, ``T``, ``collisions_per_s``, …; NaN where a
     point is not done), ``done`` (its mask), ``seed`` (each point's derived seed) and, with
     ``theory``, the first-Sonine theory at every point (``D0_theory``, Eq. 4.4; ``gamma0_theory``,
-    ``delta_star_theory``, ``p_star_theory``), so that ``ds.D0 / ds.D0_theory`` is one line.
-    The plan, method, base seed and results version are in ``attrs``."""
+    ``delta_star_theory``, ``p_star_theory``), so that ``ds.D0 / ds.D0_theory`` is one line,
+    and the converged theory at Sonine order ``sonine`` (:func:`jaxgran.sonine.solve`;
+    ``D0_sonine``, ``gamma0_sonine``, ``delta_star_sonine``, ``a2_sonine``, ``b2_sonine``,
+    ``sonine_settled``; None: left out, which saves its compilation, ~40 s on a loaded
+    2-core CPU). The theory is computed in float64 whatever JAX's default. The plan, method,
+    base seed, results version and Sonine order are in ``attrs``."""
     import xarray as xr
 
     plan = read(plan)
@@ -48,10 +56,16 @@ def load(store, plan, *, theory=True):
     variables = {n: (dims, v) for n, v in data.items()}
     variables.update(done=(dims, done), seed=(dims, seeds))
     if theory:
-        variables.update({k: (dims, v) for k, v in _theory(todo, shape).items()})
+        import jax
+
+        with jax.enable_x64(True):
+            variables.update({k: (dims, v) for k, v in _theory(todo, shape).items()})
+            if sonine:
+                variables.update({k: (dims, v) for k, v in _converged(todo, shape, sonine).items()})
     engines = sorted({str(r.get("engine")) for r in rows.values()})
     attrs = dict(method=plan.method, seed=plan.seed, results_version=RESULTS_VERSION,
-                 plan=json.dumps(plan.to_dict()), engine=",".join(engines))  # fmt: skip
+                 plan=json.dumps(plan.to_dict()), engine=",".join(engines),
+                 sonine_order=int(sonine) if theory and sonine else 0)  # fmt: skip
     coords = {a: list(v) for a, v in plan.grid.items()}
     return xr.Dataset(variables, coords=coords, attrs=attrs)
 
@@ -85,11 +99,23 @@ def _theory(todo, shape) -> dict:
 
     def one(p):
         ds = gas.delta_star(p.alpha)
+        p_star = gas.pressure(p.alpha, ds, p.phi)
         return dict(D0_theory=transport.D0(p), gamma0_theory=tracer.gamma0(p),
-                    delta_star_theory=ds, p_star_theory=gas.pressure(p.alpha, ds, p.phi))  # fmt: skip
+                    delta_star_theory=ds, p_star_theory=p_star)  # fmt: skip
 
     values = jax.jit(jax.vmap(one))(batch)
     return {k: np.asarray(v, float).reshape(shape) for k, v in values.items()}
+
+
+def _converged(todo, shape, order) -> dict:
+    """The converged theory at every task's point (the figures' chunked, compiled solve)."""
+    from ..figures import _converged as converged
+    from .plan import params
+
+    s = converged([params(t.options).__dict__ for t in todo], order)
+    out = dict(D0_sonine=s.D0, gamma0_sonine=s.gamma0, delta_star_sonine=s.delta_star,
+               a2_sonine=s.a[..., 0], b2_sonine=s.b[..., 0], sonine_settled=s.settled)  # fmt: skip
+    return {k: np.asarray(v).reshape(shape) for k, v in out.items()}
 
 
 def write(ds, prefix) -> list[str]:

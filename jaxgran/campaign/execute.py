@@ -22,6 +22,7 @@ def execute(task: Task, store, threads=None) -> dict:
     from it, so a killed worker's task continues where the last chunk ended."""
     if st.is_done(store, task):
         return dict(key=task.key, ran=False)
+    st.remove_temporaries(store, task)  # of a worker killed while it wrote them
     if task.results_version != RESULTS_VERSION:
         raise RuntimeError(f"this worker's jaxgran has results version {RESULTS_VERSION}, the "
                            f"campaign's {task.results_version}: install one jaxgran")  # fmt: skip
@@ -103,7 +104,7 @@ def _gather(client, pending, store, threads, retries, summary, progress):
     for future in as_completed(futures):
         task = futures.pop(future)
         if future.status != "finished":  # erred (after the retry), or a worker lost too often
-            error = " ".join(str(future.exception()).split())[:500]
+            error = _error(future)
             summary["failures"].append(dict(point=task.point, key=task.key, error=error))
             summary["failed"] += 1
         elif future.result()["ran"]:
@@ -115,15 +116,39 @@ def _gather(client, pending, store, threads, retries, summary, progress):
     meter.close()
 
 
+def _error(future) -> str:
+    """A failed task's error as one line: type and message."""
+    try:
+        err = future.exception()
+    except BaseException as cancelled:  # cancelled: the scheduler gave it up
+        err = cancelled
+    text = " ".join(f"{type(err).__name__}: {err}".split())
+    return text if len(text) <= 500 else text[:500] + " …"
+
+
 class _Progress:
     """``campaign: 3/16 done, 0 failed, 12 s, ~40 s left`` on one line of ``stream``."""
 
     def __init__(self, total, skipped, stream):
         self.total, self.skipped, self.stream = total, skipped, stream
         self.done, self.t0 = 0, time.perf_counter()
+        self.bar = None
+        if stream is not None:
+            try:
+                from tqdm import tqdm
+            except ImportError:
+                pass
+            else:
+                before = f" ({skipped} done before)" if skipped else ""
+                self.bar = tqdm(total=total, desc=f"campaign{before}", unit="task", file=stream,
+                                dynamic_ncols=True, postfix=dict(failed=0))  # fmt: skip
 
     def update(self, failed):
         self.done += 1
+        if self.bar is not None:
+            self.bar.set_postfix(failed=failed, refresh=False)
+            self.bar.update()
+            return
         if self.stream is None:
             return
         elapsed = time.perf_counter() - self.t0
@@ -134,7 +159,9 @@ class _Progress:
         self.stream.flush()
 
     def close(self):
-        if self.stream is not None and self.done:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.stream is not None and self.done:
             self.stream.write("\n")
 
 

@@ -15,10 +15,15 @@ import itertools
 import json
 import math
 import os
-import tomllib
+import sys
 from dataclasses import dataclass
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10
+    import tomli as tomllib
 
 from ..params import FIELDS, Params
 
@@ -49,8 +54,9 @@ class Plan:
     checkpoint: bool
 
     def to_dict(self) -> dict:
+        grid = {k: list(v) for k, v in self.grid.items()}
         return dict(method=self.method, seed=self.seed, checkpoint=self.checkpoint,
-                    fixed=dict(self.fixed), grid={k: list(v) for k, v in self.grid.items()})  # fmt: skip
+                    fixed=dict(self.fixed), grid=grid)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -197,11 +203,14 @@ def _value(table, name, value, allowed):
 
 def _check_point(task):
     """The domain checks of the point's parameters, before anything runs."""
+    import jax
+
     from ..checks import check, check_params
 
     try:
-        check("n_sigma2", task.options["density"])
-        check_params(params(task.options))
+        with jax.enable_x64(True):  # the tasks run in float64, as the command line does
+            check("n_sigma2", task.options["density"])
+            check_params(params(task.options))
     except ValueError as err:
         where = ", ".join(f"{k}={v!r}" for k, v in task.point.items()) or "the fixed options"
         raise ValueError(f"at {where}: {err}") from None

@@ -11,6 +11,7 @@ anything else (truncated, edited, another task's) counts as missing and is recom
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
 import json
@@ -21,7 +22,7 @@ import numpy as np
 
 from .._io import atomic
 from ..sim.checkpoint import _versions
-from .plan import Task, canonical
+from .plan import Task, canonical, content_hash
 
 FORMAT = 1
 STALE_S = 600.0  # a temporary file this old is a write killed half-way (writes take ms)
@@ -86,6 +87,88 @@ def read(store, task: Task) -> tuple[dict, dict]:
     if header.get("digest") != _digest(header.get("scalars"), arrays):
         raise ValueError(f"{path}: its digest does not match its contents")
     return header, arrays
+
+
+def verify(path) -> dict:
+    """The header of the result file ``path`` if it is whole and names itself: its name is
+    ``<method>-<key>.npz``, the key is the content hash of its header's (method, options,
+    seed, results version) and the digest matches. ``ValueError`` otherwise. What
+    :func:`merge` and a store's status check, with no plan at hand."""
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            header = json.loads(str(archive["header"]))
+            arrays = {k: archive[k] for k in archive.files if k != "header"}
+        key = content_hash(header["method"], header["options"], header["seed"],
+                           header["results_version"])  # fmt: skip
+    except Exception as err:  # truncated, not a zip, bad CRC, bad JSON, missing fields
+        raise ValueError(f"{path}: unreadable ({type(err).__name__}: {err})") from None
+    if header.get("format") != FORMAT or header.get("key") != key:
+        raise ValueError(f"{path}: its header does not hash to its key")
+    if os.path.basename(path) != f"{header['method']}-{key}.npz":
+        raise ValueError(f"{path}: its name is not its key")
+    if header.get("digest") != _digest(header.get("scalars"), arrays):
+        raise ValueError(f"{path}: its digest does not match its contents")
+    return header
+
+
+def results(store) -> list[str]:
+    """The paths of the result files in ``store`` (valid or not)."""
+    return sorted(glob.glob(os.path.join(glob.escape(os.fspath(store)), "*-*.npz")))
+
+
+def inventory(store) -> dict:
+    """What ``store`` holds, with no plan: valid results by method and results version,
+    invalid files (their paths), checkpoints of unfinished tasks, stale temporary files."""
+    by = {}
+    invalid = []
+    for path in results(store):
+        try:
+            h = verify(path)
+        except ValueError:
+            invalid.append(path)
+            continue
+        name = f"{h['method']} (results version {h['results_version']})"
+        by[name] = by.get(name, 0) + 1
+    partial = glob.glob(os.path.join(glob.escape(os.fspath(store)), "partial", "*.npz"))
+    return dict(store=os.fspath(store), results=sum(by.values()), by_method=by,
+                invalid=invalid, partial=len(partial),
+                stale_temporaries=len(stale_temporaries(store)))  # fmt: skip
+
+
+def merge(source, store) -> dict:
+    """Copy into ``store`` the valid results of ``source`` that it lacks (atomically, checked
+    by :func:`verify`); a result both hold is the same task, so ``store``'s copy stays.
+    Returns counts: ``copied``, ``present`` (already in ``store``), ``invalid`` (in
+    ``source``, not copied)."""
+    os.makedirs(store, exist_ok=True)
+    counts = dict(copied=0, present=0, invalid=0)
+    for path in results(source):
+        target = os.path.join(os.fspath(store), os.path.basename(path))
+        try:
+            verify(path)
+        except ValueError:
+            counts["invalid"] += 1
+            continue
+        try:
+            verify(target)
+            counts["present"] += 1
+            continue
+        except ValueError:
+            pass  # missing, or invalid there: replaced
+        with open(path, "rb") as src, atomic(target, "wb") as fh:
+            fh.write(src.read())
+        counts["copied"] += 1
+    return counts
+
+
+def remove_temporaries(store, task: Task):
+    """Delete the temporary files of this task's writes (its result, its checkpoint) that a
+    worker killed half-way left; called by the one worker that runs the task."""
+    for path in (result_path(store, task), partial_path(store, task)):
+        folder, name = os.path.split(path)
+        for tmp in glob.glob(os.path.join(glob.escape(folder), f".{glob.escape(name)}.*.tmp")):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
 
 
 def is_done(store, task: Task) -> bool:
