@@ -58,7 +58,7 @@ from .transport import (
 __version__ = "0.1.0"
 
 # Loaded on first use, so that ``import jaxgran`` stays light: these pull in xarray, pandas,
-# contourpy, optax or matplotlib (name -> module that defines it).
+# contourpy, optax, matplotlib or Dask (name -> module that defines it).
 _LAZY = {
     "explore": "explore",
     "sweep": "explore",
@@ -71,6 +71,7 @@ _LAZY = {
     "FitResult": "inverse",
     "figures": "figures",
     "report": "report",
+    "campaign": "campaign",
 }
 
 
@@ -87,6 +88,7 @@ def __dir__():
 
 __all__ = [
     "bracketed_root",
+    "campaign",
     "checks",
     "chi",
     "chi0",
