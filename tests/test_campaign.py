@@ -5,7 +5,6 @@ One LocalCluster of 2 workers serves the module (its workers keep their compiled
 from test to test); the test that SIGKILLs a worker runs last.
 """
 
-import contextlib
 import importlib
 import json
 import os
@@ -22,7 +21,8 @@ from jaxgran import cli
 from jaxgran.campaign import store as st
 
 TIMING = ("wall_s", "startup_s", "collisions_per_s")  # differ from run to run
-SMALL = dict(alpha=0.8, density=0.1, particles=200, tracers=20, replicas=2)
+# max-lag fixed: every plan here has one Config (lag grid), so the workers compile once
+SMALL = dict(alpha=0.8, density=0.1, particles=200, tracers=20, replicas=2, max_lag=2.5)
 PLAN = dict(method="dsmc", seed=1, fixed={**SMALL, "collision-times": 5.0},
             grid={"mass-ratio": [0.5, 2.0], "size_ratio": [1.0, 1.5]})  # fmt: skip
 
@@ -43,7 +43,7 @@ def done(client, tmp_path_factory):
     return store, summary
 
 
-def _sequential(client, tasks):
+def _sequential(client, tasks, workers=None):
     """The tasks' points run one after another with jg.dsmc.run and their derived seeds, on
     one worker (warm: no compile in this process)."""
 
@@ -56,7 +56,7 @@ def _sequential(client, tasks):
         return [jg.dsmc.run(params(t.options), key=t.seed, **run_options(t.options))[0][0]
                 for t in tasks]  # fmt: skip
 
-    return client.submit(runs, tasks, pure=False).result()
+    return client.submit(runs, tasks, pure=False, workers=workers).result()
 
 
 def _stored(store, task):
@@ -225,6 +225,29 @@ def test_merge_and_status(done, tmp_path, capsys):
     assert "4 tasks, 3 done, 1 to run" in text
 
 
+def test_cli_runs_a_plan_and_writes_netcdf_and_csv(client, done, tmp_path, capsys):
+    import pandas as pd
+    import xarray as xr
+
+    store = tmp_path / "store"
+    shutil.copytree(done[0], store)
+    plan = tmp_path / "plan.toml"
+    plan.write_text(_toml(PLAN))
+    address = client.scheduler.address
+    argv = ["campaign", str(plan), "--store", str(store), "--scheduler", address, "--json",
+            "--out", str(tmp_path / "out" / "sweep"), "--sonine", "0"]  # fmt: skip
+    assert cli.main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert {k: summary[k] for k in ("tasks", "ran", "skipped", "failed")} == dict(
+        tasks=4, ran=0, skipped=4, failed=0
+    )
+    assert summary["wall_s"] > 0
+    ds = xr.load_dataset(tmp_path / "out" / "sweep.nc", engine="h5netcdf")
+    np.testing.assert_array_equal(ds.D0, jg.campaign.load(store, PLAN, theory=False).D0)
+    frame = pd.read_csv(tmp_path / "out" / "sweep.csv")
+    assert len(frame) == 4 and {"mass_ratio", "size_ratio", "D0", "D0_theory"} <= set(frame)
+
+
 def _toml(plan):
     def value(v):
         return json.dumps(v) if not isinstance(v, bool) else str(v).lower()
@@ -288,9 +311,8 @@ def test_killed_worker_campaign_completes_with_the_same_results(client, tmp_path
     a worker from its checkpoint, the campaign completes, and every result is the sequential
     run's, in one whole file per task. Last: the killed worker restarts cold."""
     plan = dict(method="dsmc", seed=3, checkpoint=True,
-                fixed={**SMALL, "particles": 400, "collision-times": 40.0,
-                       "chunk-collisions": 4.0},
-                grid={"mass-ratio": [0.5, 2.0], "size-ratio": [1.0, 1.5]})  # fmt: skip
+                fixed={**SMALL, "collision-times": 60.0, "chunk-collisions": 3.0},
+                grid={"mass-ratio": [0.5, 1.0, 2.0]})  # fmt: skip
     tasks = jg.campaign.tasks(plan)
     killed = []
 
@@ -313,11 +335,10 @@ def test_killed_worker_campaign_completes_with_the_same_results(client, tmp_path
     summary = jg.campaign.run(plan, tmp_path, client, progress=False)
     watcher.join()
     assert killed, "no worker was killed"
-    assert (summary["ran"], summary["failed"]) == (4, 0), summary
+    assert (summary["ran"], summary["failed"]) == (3, 0), summary
     assert _result_files(tmp_path) == sorted(f"dsmc-{t.key}.npz" for t in tasks)
     assert not _temporaries(tmp_path) and not os.listdir(tmp_path / "partial")
-    with contextlib.suppress(Exception):
-        client.wait_for_workers(2, timeout=60)
-    reference = _sequential(client, tasks)
+    survivor = [a for a in client.scheduler_info()["workers"] if a != killed[0][0]][:1]
+    reference = _sequential(client, tasks, workers=survivor or None)  # warm
     for task, results in zip(tasks, reference):
         _same(tmp_path, task, results)

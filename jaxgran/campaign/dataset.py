@@ -125,7 +125,11 @@ def write(ds, prefix) -> list[str]:
     if folder:
         os.makedirs(folder, exist_ok=True)
     nc, csv = f"{prefix}.nc", f"{prefix}.csv"
-    with atomic(nc, "wb") as fh:
+    import dask
+
+    # the data are in memory: no Dask scheduler (a distributed Client, default once one is
+    # made in this process, would give xarray a cluster-wide lock it cannot use on bytes)
+    with dask.config.set(scheduler="synchronous"), atomic(nc, "wb") as fh:
         fh.write(bytes(ds.to_netcdf(engine="h5netcdf")))
     frame = ds.to_dataframe() if ds.sizes else ds.expand_dims("point").to_dataframe()
     with atomic(csv, newline="") as fh:

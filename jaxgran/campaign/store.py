@@ -3,10 +3,11 @@ checkpoints of unfinished ones in ``partial/<key>.npz``.
 
 A result is a NumPy archive written atomically (:func:`jaxgran._io.atomic`) and read with
 ``allow_pickle=False``: a JSON ``header`` (format, key, method, options, seed, grid point,
-results version, package versions, the run's scalar results and a SHA-256 ``digest`` of them
-and of the arrays) and the run's arrays (``lags``, ``msd``, the c² histograms, …) by name. A
-file is served only if it reads, its header names the task asked for and its digest matches:
-anything else (truncated, edited, another task's) counts as missing and is recomputed.
+results version, package versions, the worker's host and pid, the run's scalar results and a
+SHA-256 ``digest`` of them and of the arrays) and the run's arrays (``lags``, ``msd``, the c²
+histograms, …) by name. A file is served only if it reads, its header names the task asked
+for and its digest matches: anything else (truncated, edited, another task's) counts as
+missing and is recomputed.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import glob
 import hashlib
 import json
 import os
+import socket
 import time
 
 import numpy as np
@@ -57,7 +59,8 @@ def write(store, task: Task, results: dict, wall_s: float) -> str:
     header = dict(
         format=FORMAT, key=task.key, method=task.method, options=task.options,
         point=task.point, seed=task.seed, results_version=task.results_version,
-        versions=_versions(), task_wall_s=wall_s, written=time.time(), scalars=scalars,
+        versions=_versions(), host=socket.gethostname(), pid=os.getpid(),
+        task_wall_s=wall_s, written=time.time(), scalars=scalars,
         digest=_digest(scalars, arrays),
     )  # fmt: skip
     path = result_path(store, task)
