@@ -20,6 +20,8 @@ import jaxgran as jg
 from jaxgran import cli
 from jaxgran.campaign import store as st
 
+pytestmark = pytest.mark.xdist_group("campaign")  # one worker runs them all, on one cluster
+
 TIMING = ("wall_s", "startup_s", "collisions_per_s")  # differ from run to run
 # max-lag fixed: every plan here has one Config (lag grid), so the workers compile once
 SMALL = dict(alpha=0.8, density=0.1, particles=200, tracers=20, replicas=2, max_lag=2.5)
