@@ -340,7 +340,8 @@ def test_killed_worker_campaign_completes_with_the_same_results(client, tmp_path
     assert (summary["ran"], summary["failed"]) == (3, 0), summary
     assert _result_files(tmp_path) == sorted(f"dsmc-{t.key}.npz" for t in tasks)
     assert not _temporaries(tmp_path) and not os.listdir(tmp_path / "partial")
-    survivor = [a for a in client.scheduler_info()["workers"] if a != killed[0][0]][:1]
-    reference = _sequential(client, tasks, workers=survivor or None)  # warm
+    pids = {st.read(tmp_path, t)[0]["pid"] for t in tasks}
+    warm = [a for a, pid in client.run(os.getpid).items() if pid in pids]  # not the restarted
+    reference = _sequential(client, tasks, workers=warm or None)
     for task, results in zip(tasks, reference):
         _same(tmp_path, task, results)
