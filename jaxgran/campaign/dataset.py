@@ -19,7 +19,14 @@ SONINE_ORDER = 6
 """P = P0 = K of the converged theory beside the runs (as in the figures)."""
 
 
-def load(store, plan, *, theory=True, sonine=SONINE_ORDER):
+# the trailing dimensions of a run's arrays (others: <name>_dim_<i>)
+_ARRAY_DIMS = {"lags": ("lag",), "msd": ("lag",), "msd_groups": ("group", "lag"),
+               "vacf_lags": ("vacf_lag",), "vacf": ("vacf_lag",),
+               "D0_green_kubo_t": ("vacf_lag",), "c2_bins": ("c2_edge",),
+               "density_gas": ("c2_bin",), "density_tracer": ("c2_bin",)}  # fmt: skip
+
+
+def load(store, plan, *, theory=True, sonine=SONINE_ORDER, arrays=True):
     """The results in ``store`` of ``plan`` as a Dataset with one dimension per grid axis (in the
     plan's order; none for a plan without a grid): every scalar of the run's results (``D0``,
     ``D0_err``, ``gamma0``, ``delta_star``, ``a2``, ``T``, ``collisions_per_s``, …; NaN where a
@@ -29,20 +36,25 @@ def load(store, plan, *, theory=True, sonine=SONINE_ORDER):
     and the converged theory at Sonine order ``sonine`` (:func:`jaxgran.sonine.solve`;
     ``D0_sonine``, ``gamma0_sonine``, ``delta_star_sonine``, ``a2_sonine``, ``b2_sonine``,
     ``sonine_settled``; None: left out, which saves its compilation, ~40 s on a loaded
-    2-core CPU). The theory is computed in float64 whatever JAX's default. The plan, method,
-    base seed, results version and Sonine order are in ``attrs``."""
+    2-core CPU). The theory is computed in float64 whatever JAX's default. With ``arrays``,
+    the runs' arrays too, over the grid and their own dimensions (``lags`` and ``msd`` over
+    ``lag``, ``msd_groups`` over ``group``, ``lag``, the c² histograms ``density_gas``,
+    ``density_tracer`` over ``c2_bin``, the MD's ``vacf`` and ``cloud_*`` profiles), NaN-padded
+    where points have different lengths. The plan, method, base seed, results version and
+    Sonine order are in ``attrs``."""
     import xarray as xr
 
     plan = read(plan)
     todo = tasks(plan)
     dims = tuple(plan.grid)
     shape = tuple(len(v) for v in plan.grid.values())
-    rows = {}
+    rows, stored = {}, {}
     for t in todo:
         try:
-            rows[t.index] = st.read(store, t)[0]["scalars"]
+            header, stored[t.index] = st.read(store, t)
         except ValueError:
             continue
+        rows[t.index] = header["scalars"]
     names = _numeric_names(rows.values())
     data = {n: np.full(shape, np.nan) for n in names}
     done = np.zeros(shape, bool)
@@ -55,6 +67,8 @@ def load(store, plan, *, theory=True, sonine=SONINE_ORDER):
                 data[n][t.index] = _number(rows[t.index].get(n))
     variables = {n: (dims, v) for n, v in data.items()}
     variables.update(done=(dims, done), seed=(dims, seeds))
+    if arrays:
+        variables.update(_arrays(stored, dims, shape))
     if theory:
         import jax
 
@@ -68,6 +82,27 @@ def load(store, plan, *, theory=True, sonine=SONINE_ORDER):
                  sonine_order=int(sonine) if theory and sonine else 0)  # fmt: skip
     coords = {a: list(v) for a, v in plan.grid.items()}
     return xr.Dataset(variables, coords=coords, attrs=attrs)
+
+
+def _arrays(stored, dims, shape) -> dict:
+    """The runs' arrays stacked over the grid (NaN where a point is not done or is shorter)."""
+    out = {}
+    for name in dict.fromkeys(k for a in stored.values() for k in a):
+        present = [a[name] for a in stored.values() if name in a]
+        if any(x.ndim != present[0].ndim for x in present):
+            continue
+        size = tuple(max(x.shape[i] for x in present) for i in range(present[0].ndim))
+        own = _ARRAY_DIMS.get(name)
+        if own is None:
+            own = ("cloud_bin",) if name.startswith("cloud_") and len(size) == 1 else tuple(
+                f"{name}_dim_{i}" for i in range(len(size)))  # fmt: skip
+        data = np.full(shape + size, np.nan)
+        for index, a in stored.items():
+            if name in a:
+                x = a[name]
+                data[index + tuple(slice(0, n) for n in x.shape)] = x
+        out[name] = (dims + own, data)
+    return out
 
 
 def _numeric_names(rows):
@@ -119,7 +154,8 @@ def _converged(todo, shape, order) -> dict:
 
 
 def write(ds, prefix) -> list[str]:
-    """``PREFIX.nc`` (netCDF4 by h5netcdf) and ``PREFIX.csv`` (one row per point), atomically."""
+    """``PREFIX.nc`` (netCDF4 by h5netcdf, every variable) and ``PREFIX.csv`` (one row per
+    point, the variables over the grid alone), atomically."""
     prefix = os.fspath(prefix)
     folder = os.path.dirname(prefix)
     if folder:
@@ -131,7 +167,9 @@ def write(ds, prefix) -> list[str]:
     # made in this process, would give xarray a cluster-wide lock it cannot use on bytes)
     with dask.config.set(scheduler="synchronous"), atomic(nc, "wb") as fh:
         fh.write(bytes(ds.to_netcdf(engine="h5netcdf")))
-    frame = ds.to_dataframe() if ds.sizes else ds.expand_dims("point").to_dataframe()
+    grid = ds["done"].dims  # the CSV: one row per point, the variables over the grid only
+    ds = ds[[v for v in ds.data_vars if ds[v].dims == grid]]
+    frame = ds.to_dataframe() if grid else ds.expand_dims("point").to_dataframe()
     with atomic(csv, newline="") as fh:
         frame.to_csv(fh, float_format="%.17g")
     return [nc, csv]
