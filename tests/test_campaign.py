@@ -167,19 +167,41 @@ def test_interrupted_campaign_rerun_gives_the_same_dataset(client, done, tmp_pat
 
 
 def test_failed_tasks_are_retried_then_reported_and_the_others_go_on(client, tmp_path):
-    # kick=True needs one tracer: the plan is valid, the two kick points fail on the workers
-    plan = dict(method="dsmc", seed=2, fixed={**SMALL, "collision-times": 5.0},
-                grid={"kick": [False, True], "mass-ratio": [0.5, 2.0]})  # fmt: skip
-    summary = jg.campaign.run(plan, tmp_path, client, progress=False, retries=1)
+    calls = tmp_path / "calls"
+    calls.mkdir()
+
+    def sabotage(folder):  # on every worker: jg.dsmc.run fails at mass ratio 2
+        import uuid
+
+        import jaxgran.sim.dsmc as dsmc
+
+        original = getattr(dsmc.run, "original", dsmc.run)
+
+        def run(p, **kw):
+            (folder / f"{float(p.mass_ratio)}-{uuid.uuid4().hex}").touch()
+            if float(p.mass_ratio) == 2.0:
+                raise RuntimeError("sabotaged at mass ratio 2")
+            return original(p, **kw)
+
+        run.original = original
+        dsmc.run = run
+
+    def restore():
+        import jaxgran.sim.dsmc as dsmc
+
+        dsmc.run = getattr(dsmc.run, "original", dsmc.run)
+
+    client.run(sabotage, calls)
+    try:
+        summary = jg.campaign.run(PLAN, tmp_path / "store", client, progress=False, retries=1)
+    finally:
+        client.run(restore)
     assert (summary["ran"], summary["failed"]) == (2, 2)
-    assert all("kick" in f["error"] and f["point"]["kick"] for f in summary["failures"])
-    scheduler = client.cluster.scheduler
-    for f in summary["failures"]:
-        story = scheduler.story(f"jaxgran-campaign-{f['key']}")
-        runs = [s for s in story if len(s) > 2 and s[1] == "processing" and s[2] == "erred"]
-        retried = [s for s in story if len(s) > 2 and s[1] == "processing" and s[2] == "released"]
-        assert len(runs) == 1 and len(retried) == 1  # one retry, then erred
-    assert len(_result_files(tmp_path)) == 2
+    assert all(f["point"]["mass_ratio"] == 2.0 for f in summary["failures"])
+    assert all("RuntimeError: sabotaged at mass ratio 2" in f["error"] for f in summary["failures"])
+    made = sorted(f.name.split("-")[0] for f in calls.iterdir())
+    assert made == ["0.5", "0.5", "2.0", "2.0", "2.0", "2.0"]  # each failing task twice: a retry
+    assert len(_result_files(tmp_path / "store")) == 2
 
 
 def test_two_plans_share_a_store_and_a_new_results_version_reuses_nothing(
@@ -269,6 +291,8 @@ BAD = {
     "bad axis": ('[grid]\nmass-ratio = "1:2"', "expected a list or 'LO:HI:N'"),
     "out of domain": ("[grid]\nmass-ratio = [1.0, -2.0]", "at mass_ratio=-2.0"),
     "not TOML": ("alpha = = 1", "plan"),
+    "a run option": ("kick = true", "kick=True (tracers that kick their partners) needs tracers"),
+    "too short": ("collision-times = 0.001", "too short for an MSD of two lags"),
 }
 
 

@@ -202,15 +202,27 @@ def _value(table, name, value, allowed):
 
 
 def _check_point(task):
-    """The domain checks of the point's parameters, before anything runs."""
+    """The point's parameters against the theory's domain and its run's options as the
+    simulator checks them (sizes, run length, lag grid, kick, …; not the memory, which is the
+    workers'), before anything
+    runs: ``jg.<method>.run`` under :func:`jaxgran.sim.driver.checking`, which stops it once
+    its config is built."""
+    from importlib import import_module
+
     import jax
 
     from ..checks import check, check_params
+    from ..sim import driver
 
+    module = import_module(f"jaxgran.sim.{task.method}")
     try:
         with jax.enable_x64(True):  # the tasks run in float64, as the command line does
             check("n_sigma2", task.options["density"])
-            check_params(params(task.options))
+            p = check_params(params(task.options))
+            with driver.checking():
+                module.run(p, key=task.seed, **run_options(task.options))
+    except driver.Checked:
+        return
     except ValueError as err:
         where = ", ".join(f"{k}={v!r}" for k, v in task.point.items()) or "the fixed options"
         raise ValueError(f"at {where}: {err}") from None

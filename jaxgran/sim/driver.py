@@ -5,6 +5,8 @@ sampling, timing and results. It knows a simulator only through a :class:`Simula
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import importlib
 import math
@@ -222,6 +224,8 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
     )  # fmt: skip
     if saved is not None:
         saved.check(header)
+    if _CHECKING.get():  # before the memory check: the run may be meant for a bigger machine
+        raise Checked(config)
     state_size = replicas * n_points * (config.particles + config.tracers) * 400
     check_memory(state_size, f"the {name.upper()} state")
     state, timing = simulate(
@@ -239,6 +243,29 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
         header=header,
     )
     return points, n_points, config, state, timing
+
+
+_CHECKING = contextvars.ContextVar("jaxgran_sim_checking", default=False)
+
+
+class Checked(Exception):
+    """Raised by :func:`run` under :func:`checking` once the arguments have passed: ``config``."""
+
+    def __init__(self, config):
+        super().__init__("checked")
+        self.config = config
+
+
+@contextlib.contextmanager
+def checking():
+    """Inside, a simulator's ``run`` checks its arguments, builds its config and raises
+    :class:`Checked` (with the config) instead of simulating: what a campaign does to each
+    point before any worker starts, so that a plan's bad options fail there."""
+    token = _CHECKING.set(True)
+    try:
+        yield
+    finally:
+        _CHECKING.reset(token)
 
 
 def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
