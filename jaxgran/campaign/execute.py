@@ -86,8 +86,9 @@ def run(plan, store, client=None, *, workers=None, retries=1, progress=True) -> 
     summary = dict(tasks=len(todo), ran=0, skipped=len(todo) - len(pending), failed=0,
                    failures=[], store=os.fspath(store))  # fmt: skip
     if pending:
+        where = os.path.abspath(store)  # the workers' working folder may be another
         with _connected(client, workers, len(pending)) as (dask_client, threads):
-            _gather(dask_client, pending, store, threads, retries, summary, progress)
+            _gather(dask_client, pending, where, threads, retries, summary, progress)
     summary["wall_s"] = time.perf_counter() - t0
     return summary
 
