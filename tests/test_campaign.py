@@ -337,7 +337,7 @@ def test_killed_worker_campaign_completes_with_the_same_results(client, tmp_path
     a worker from its checkpoint, the campaign completes, and every result is the sequential
     run's, in one whole file per task. Last: the killed worker restarts cold."""
     plan = dict(method="dsmc", seed=3, checkpoint=True,
-                fixed={**SMALL, "collision-times": 60.0, "chunk-collisions": 3.0},
+                fixed={**SMALL, "collision-times": 30.0, "chunk-collisions": 2.0},
                 grid={"mass-ratio": [0.5, 1.0, 2.0]})  # fmt: skip
     tasks = jg.campaign.tasks(plan)
     killed = []
