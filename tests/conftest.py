@@ -1,11 +1,15 @@
 import dataclasses
+import os
 import subprocess
 import sys
+import tempfile
 
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+# the commands the tests run share one compilation cache, not the user's (test_cache makes its own)
+os.environ.setdefault("JAXGRAN_CACHE_DIR", os.path.join(tempfile.gettempdir(), "jaxgran-tests"))
 
 import jaxgran as jg  # noqa: E402
 

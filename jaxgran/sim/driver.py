@@ -5,6 +5,8 @@ sampling, timing and results. It knows a simulator only through a :class:`Simula
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import importlib
 import math
@@ -77,17 +79,21 @@ class Simulator:
     ticks_per_tau: int
 
 
-def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -> Simulator:
+def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
+              init_config=None) -> Simulator:  # fmt: skip
     """The :class:`Simulator` of ``engine`` (None: :func:`default_engine`) for the simulator
     package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
     provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
-    key)`` and ``fresh(s, config)`` of one replica."""
+    key)`` and ``fresh(s, config)`` of one replica. ``init_config``: the config ``init`` and
+    ``fresh`` are given (default ``config``), one that leaves out the fields they do not read,
+    so that runs whose configs differ only there share their compiled programs."""
     module = engine_module(name, engine)
+    shared = config if init_config is None else init_config
     return Simulator(
         name=name,
-        init=_bound(init, config),
+        init=_bound(init, shared),
         advance=module.chunked(config),
-        fresh=lambda s: _fresh_batch(s, fresh, config),
+        fresh=lambda s: _fresh_batch(s, fresh, shared),
         collisions=collisions,
         ticks_per_tau=ticks_per_tau,
     )
@@ -224,6 +230,8 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
     )  # fmt: skip
     if saved is not None:
         saved.check(header)
+    if _CHECKING.get():  # before the memory check: the run may be meant for a bigger machine
+        raise Checked(config)
     state_size = replicas * n_points * (config.particles + config.tracers) * 400
     check_memory(state_size, f"the {name.upper()} state")
     with unchecked():  # the points are checked: programs with no run-time check, kept on disk
@@ -242,6 +250,29 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
             header=header,
         )
     return points, n_points, config, state, timing
+
+
+_CHECKING = contextvars.ContextVar("jaxgran_sim_checking", default=False)
+
+
+class Checked(Exception):
+    """Raised by :func:`run` under :func:`checking` once the arguments have passed: ``config``."""
+
+    def __init__(self, config):
+        super().__init__("checked")
+        self.config = config
+
+
+@contextlib.contextmanager
+def checking():
+    """Inside, a simulator's ``run`` checks its arguments, builds its config and raises
+    :class:`Checked` (with the config) instead of simulating: what a campaign does to each
+    point before any worker starts, so that a plan's bad options fail there."""
+    token = _CHECKING.set(True)
+    try:
+        yield
+    finally:
+        _CHECKING.reset(token)
 
 
 def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
