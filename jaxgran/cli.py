@@ -335,9 +335,23 @@ def _fit(args):
     clash = set(fixed) & set(data.columns)
     if clash:
         raise ValueError(f"--fixed {sorted(clash)[0]} is also a column of {args.data}")
+    targets = list(args.target)
+    if args.sonine:
+        from .inverse import SONINE_KEYS, sonine_model
+
+        other = [t for t in targets if t not in SONINE_KEYS]
+        if other:
+            raise ValueError(f"--sonine fits {', '.join(SONINE_KEYS)}; --target {other[0]} is "
+                             "first Sonine only (drop --sonine)")  # fmt: skip
+        models = [sonine_model(t, args.sonine) for t in targets]
+    elif set(targets) & {"a2", "b2"}:
+        raise ValueError("--target a2 or b2 needs --sonine K (first Sonine has a2 = b2 = 0)")
+    else:
+        models = targets
     result = fit(
-        list(args.target),
+        models,
         data,
+        target=targets,
         free=args.free,
         base=fixed,
         starts=args.starts,
@@ -357,7 +371,8 @@ def _fit(args):
     if args.json:
         print(json.dumps(out, allow_nan=False))
         return
-    print(f"fit of {', '.join(args.target)} to {len(data)} rows of {args.data}")
+    theory = f"converged theory, order {args.sonine}" if args.sonine else "first Sonine"
+    print(f"fit of {', '.join(args.target)} ({theory}) to {len(data)} rows of {args.data}")
     for n in result.names:
         error = out["errors"][n]
         error = "undetermined" if error is None else f"{error:.3g}"
@@ -522,9 +537,17 @@ def build_parser():
         "--target",
         action="append",
         required=True,
-        choices=KEYS,
+        choices=KEYS + ("a2", "b2"),
         metavar="KEY",
         help="measured column, fitted by the theory quantity of that name (repeatable)",
+    )
+    fitp.add_argument(
+        "--sonine",
+        type=int,
+        choices=range(1, 7),
+        default=0,
+        metavar="K",
+        help="fit with the converged theory at P = P0 = K (D0, gamma0, delta_star, a2, b2)",
     )
     fitp.add_argument(
         "--free",

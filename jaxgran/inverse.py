@@ -23,11 +23,11 @@ import optax
 import optax.tree_utils as otu
 
 from . import tracer, transport
-from .checks import PHI_MAX, RATIO_MAX, check, require
+from .checks import PHI_MAX, RATIO_MAX, check, require, unchecked
 from .params import FIELDS, Params
 from .theory import KEYS, coefficients
 
-__all__ = ["FitResult", "fit"]
+__all__ = ["SONINE_KEYS", "FitResult", "fit", "sonine_model"]
 
 _clip = float(np.log(RATIO_MAX))  # |u| bound of the exponential maps: the trusted range
 
@@ -101,6 +101,35 @@ class FitResult:
         if self.dof == 0:
             out.append("no degrees of freedom: chi2/dof is undefined")
         return out
+
+
+SONINE_KEYS = ("D0", "gamma0", "delta_star", "a2", "b2")
+"""The quantities of the converged theory that :func:`sonine_model` offers as fit models."""
+
+
+@functools.cache
+def sonine_model(key: str, order: int = 4) -> Callable:
+    """``p ↦`` the converged theory's ``key`` (:func:`jaxgran.sonine.solve` at P = P0 = K =
+    ``order``): ``D0``, ``gamma0``, ``delta_star``, ``a2`` (the gas's kurtosis) or ``b2`` (the
+    tracer's), a model for :func:`fit` (its name is ``key``, the default target column).
+    One function per (key, order), so that a second fit compiles nothing. D_T*, D* and Λ
+    are first Sonine only (beyond it they need the gas's first-order response)."""
+    from . import sonine
+
+    if key not in SONINE_KEYS:
+        raise ValueError(f"the converged theory offers {SONINE_KEYS}, not {key!r}")
+    if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 6:
+        raise ValueError(f"order must be a Sonine order in 1..6, got {order!r}")
+    if key in ("a2", "b2") and order < 2:
+        raise ValueError(f"{key} needs order >= 2 (first Sonine has {key} = 0)")
+    part = dict(D0=lambda s: s.D0, gamma0=lambda s: s.gamma0, delta_star=lambda s: s.delta_star,
+                a2=lambda s: s.a[0], b2=lambda s: s.b[0])[key]  # fmt: skip
+
+    def model(p):
+        return part(sonine.solve(p, order))
+
+    model.__name__ = model.__qualname__ = key
+    return model
 
 
 @functools.cache
@@ -272,19 +301,22 @@ def fit(
     else:
         u0 = u0[None]
     steps = max_steps or (200 if optimizer == "lbfgs" else 3000)
-    return _solve(
-        tuple(m for _, m in models),
-        names,
-        follows,
-        optimizer,
-        int(steps),
-        float(learning_rate),
-        {n: v for n, v in fixed.items() if n not in names and n not in rows},
-        rows,
-        y,
-        err,
-        u0,
-    )
+    # the rows and fixed fields are checked above and the free ones mapped into their domains:
+    # the models skip their checks, so the program holds no host callback (the disk cache)
+    with unchecked():
+        return _solve(
+            tuple(m for _, m in models),
+            names,
+            follows,
+            optimizer,
+            int(steps),
+            float(learning_rate),
+            {n: v for n, v in fixed.items() if n not in names and n not in rows},
+            rows,
+            y,
+            err,
+            u0,
+        )
 
 
 def _residual_fn(models, names, follows, fixed, rows, y, err):

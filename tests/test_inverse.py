@@ -169,3 +169,60 @@ def test_a_sweep_dataset_is_valid_data():
     ds["D0_err"] = 0.02 * ds.D0
     result = jg.fit("D0", ds, free="lam", base=BASE, init={"lam": 2.0})
     assert abs(float(result.values["lam"]) - 0.7) < 1e-8 and result.flags == []
+
+
+def test_sonine_models_are_named_cached_and_refuse_what_they_do_not_offer():
+    model = jg.sonine_model("b2", 2)
+    assert model is jg.sonine_model("b2", 2) and model.__name__ == "b2"  # one per key: no recompile
+    p = jg.Params(alpha=0.7, mass_ratio=2.0, lam=2.0)
+    assert float(model(p)) == float(jg.sonine.solve(p, 2).b[0])
+    for key, order, text in (("DT", 4, "offers"), ("a2", 1, "order >= 2"), ("D0", 7, "1..6")):
+        with pytest.raises(ValueError, match=text):
+            jg.sonine_model(key, order)
+
+
+@pytest.mark.parametrize(
+    "extra,text",
+    [
+        (["--target", "DT", "--sonine", "2"], "first Sonine only"),
+        (["--target", "a2"], "needs --sonine K"),
+    ],
+)
+def test_cli_sonine_fit_refuses_targets_it_cannot_fit(tmp_path, extra, text):
+    path = tmp_path / "data.csv"
+    path.write_text("alpha,D0,D0_err,DT,DT_err,a2,a2_err\n0.8,0.3,0.01,0.1,0.01,0.01,0.01\n")
+    out = run_cli("fit", str(path), "--free", "lam", *extra)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and text in out.stderr
+
+
+@pytest.mark.slow
+def test_cli_sonine_fit_recovers_lambda_with_calibrated_errors(tmp_path):
+    """Data made by the converged theory (order 4, a light small tracer: 10-12% above first
+    Sonine): `fit --sonine 4` gives λ = 1 back, first Sonine does not; on 100 seeded noisy
+    sets the converged fit's λ lies within 1σ in 60-80% of them."""
+    alpha = np.linspace(0.3, 0.95, 8)
+    truth = jg.Params(alpha=alpha, size_ratio=0.5, mass_ratio=0.25, phi=0.0785).broadcast()
+    y = np.asarray(jax.vmap(jg.sonine_model("D0", 4))(truth))
+    path = tmp_path / "data.csv"
+    rows = ["alpha,size_ratio,mass_ratio,phi,D0,D0_err"]
+    rows += [
+        f"{float(a)!r},0.5,0.25,0.0785,{float(v)!r},{0.02 * float(v)!r}" for a, v in zip(alpha, y)
+    ]
+    path.write_text("\n".join(rows) + "\n")
+    out = run_cli("fit", str(path), "--target", "D0", "--free", "lam", "--sonine", "4", "--json")
+    assert out.returncode == 0, out.stderr
+    assert abs(json.loads(out.stdout)["values"]["lam"] - 1.0) < 1e-6
+    first = run_cli("fit", str(path), "--target", "D0", "--free", "lam", "--json")
+    first = json.loads(first.stdout)
+    assert abs(first["values"]["lam"] - 1.0) > 0.2
+    base = {"size_ratio": 0.5, "mass_ratio": 0.25, "phi": 0.0785}
+    noise = np.random.default_rng(0).standard_normal((100, alpha.size))
+
+    def one(obs):
+        data = {"alpha": alpha, "D0": obs, "D0_err": 0.02 * y}
+        return jg.fit(jg.sonine_model("D0", 4), data, free="lam", base=base, init={"lam": 1.5})
+
+    batch = jax.jit(jax.vmap(one))(y + 0.02 * y * noise)
+    pull = np.abs(np.asarray(batch.values["lam"]) - 1.0) / np.asarray(batch.errors["lam"])
+    assert np.all(np.asarray(batch.converged)) and 0.60 <= np.mean(pull < 1) <= 0.80
