@@ -14,7 +14,12 @@ from ._io import check_writable
 
 
 class _Parser(argparse.ArgumentParser):
-    """Errors as one line on stderr, exit status 2."""
+    """Errors as one line on stderr, exit status 2; no abbreviated options (``--part 300``
+    would be taken for --particles, but a resume knows only what was typed: see
+    :func:`_explicit`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **{"allow_abbrev": False, **kwargs})
 
     def error(self, message):
         sys.stderr.write(f"jaxgran: error: {message}\n")

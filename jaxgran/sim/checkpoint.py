@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import math
+import os
 from dataclasses import dataclass
 
 import jax
@@ -99,33 +101,113 @@ def _show(value):
     return value[0] if isinstance(value, list) and len(value) == 1 else value
 
 
+# the options every checkpoint of a simulator holds, and their JSON types (a resume fills the
+# run's arguments from them, so a wrong type would fail deep inside, or run something else)
+_NUMBER, _INT, _LIST = (int, float), (int,), (list,)
+OPTIONS = dict(
+    replicas=_INT, key=_INT, equilibration=_NUMBER, collision_times=_NUMBER,
+    chunk_collisions=_NUMBER, lags=_LIST, particles=_INT, tracers=_INT, engine=(str,),
+)  # fmt: skip
+OPTIONS_OF = dict(
+    dsmc=dict(OPTIONS, steps_per_collision=_INT, kick=(bool,)),
+    md=dict(OPTIONS, samples_per_collision=_INT, occupancy=_NUMBER),
+)
+
+
+class _Refused(ValueError):
+    """A checkpoint refused by jaxgran's own checks (its message is the one to show)."""
+
+
+def _is(value, types):
+    """Whether a JSON ``value`` has one of ``types`` (a bool is not a number here)."""
+    return isinstance(value, types) and (bool in types or not isinstance(value, bool))
+
+
+def _check_header(path, header, simulator):
+    """Refuse a header that lacks a field the resume reads, or holds it with the wrong type."""
+    if not isinstance(header, dict) or "format" not in header:
+        raise _Refused(f"{path!r} is not a jaxgran checkpoint")
+    if not _is(header["format"], _INT) or header["format"] != FORMAT:
+        raise _Refused(
+            f"{path!r} is a checkpoint of format {header['format']!r}; this jaxgran reads "
+            f"format {FORMAT} only (rerun the simulation)"
+        )
+    if header.get("simulator") != simulator:
+        raise _Refused(
+            f"{path!r} is a checkpoint of the {header.get('simulator')} simulation, "
+            f"not of the {simulator}"
+        )
+    bad = lambda what: _Refused(f"{path!r}: the checkpoint's header has {what}")  # noqa: E731
+    for name in ("done", "leaves"):
+        if not _is(header.get(name), _INT) or header[name] < 0:
+            raise bad(f"no whole number >= 0 for {name!r} (got {header.get(name)!r})")
+    params, options = header.get("params"), header.get("options")
+    if not isinstance(params, dict) or not isinstance(options, dict):
+        raise bad("no 'params' or no 'options'")
+    sizes = set()
+    for name in FIELDS:
+        value = params.get(name)
+        if not _is(value, _LIST) or not value or not all(_is(x, _NUMBER) for x in value):
+            raise bad(f"no list of numbers for params.{name} (got {value!r})"[:200])
+        sizes.add(len(value))
+    if len(sizes) > 1:
+        raise bad("params of different lengths")
+    for name, types in OPTIONS_OF[simulator].items():
+        if not _is(options.get(name), types):
+            kind = "/".join(t.__name__ for t in types)
+            raise bad(f"no {kind} for options.{name} (got {options.get(name)!r})"[:200])
+
+
+def _declared_sizes(archive, path, leaves):
+    """Refuse an archive whose arrays declare more bytes than the file holds, before any array
+    is read: numpy allocates the declared shape first (a crafted 100000 × 100000 header was a
+    74.5 GiB allocation). jaxgran writes uncompressed archives, so no array exceeds its file."""
+    size = os.path.getsize(path)
+    for i in range(leaves):
+        with archive.zip.open(f"leaf{i}.npy") as fh:
+            read = {(1, 0): np.lib.format.read_array_header_1_0,
+                    (2, 0): np.lib.format.read_array_header_2_0}.get(np.lib.format.read_magic(fh))  # fmt: skip
+            if read is None:
+                raise _Refused(f"{path!r}: array {i} is of an .npy version jaxgran does not write")
+            shape, _, dtype = read(fh)
+        if math.prod(shape) * dtype.itemsize > size:
+            raise _Refused(
+                f"{path!r}: array {i} of the checkpoint declares a shape {list(shape)} larger "
+                "than the file"
+            )
+
+
 def load(path, simulator) -> Checkpoint:
     """Read a checkpoint written by :func:`save` for ``simulator`` ("dsmc" or
     "md"). Never unpickles; anything that is not such a checkpoint raises ``ValueError``."""
     path = str(path)
+    if os.path.exists(path) and not os.path.isdir(path) and not os.path.isfile(path):
+        # a FIFO would block the read for ever, a device (/dev/zero) never end
+        raise ValueError(f"checkpoint {path!r} is not a regular file")
     try:
         with np.load(path, allow_pickle=False) as archive:
             header = json.loads(str(archive["header"]))
-            leaves = tuple(archive[f"leaf{i}"] for i in range(int(header["leaves"])))
+            _check_header(path, header, simulator)
+            _declared_sizes(archive, path, header["leaves"])
+            leaves = tuple(archive[f"leaf{i}"] for i in range(header["leaves"]))
     except FileNotFoundError:
         raise ValueError(f"checkpoint {path!r} does not exist") from None
     except IsADirectoryError:
         raise ValueError(f"checkpoint {path!r} is a directory") from None
-    except Exception as err:  # a pickle, a truncated archive, a foreign .npz, bad JSON, …
-        reason = f"{type(err).__name__}: {err}".splitlines()[0][:200]
-        if "pickle" in reason:  # numpy's advice to load it unsafely is not for us to give
-            reason = "it holds pickled data, which jaxgran never loads"
-        raise ValueError(f"{path!r} is not a readable jaxgran checkpoint ({reason})") from None
-    if not isinstance(header, dict) or "format" not in header:
-        raise ValueError(f"{path!r} is not a jaxgran checkpoint")
-    if header["format"] != FORMAT:
+    except _Refused as err:
+        raise ValueError(str(err)) from None
+    except Exception as err:  # a truncated archive, a foreign .npz, bad JSON, …
         raise ValueError(
-            f"{path!r} is a checkpoint of format {header['format']}; this jaxgran reads format "
-            f"{FORMAT} only (rerun the simulation)"
-        )
-    if header.get("simulator") != simulator:
-        raise ValueError(
-            f"{path!r} is a checkpoint of the {header.get('simulator')} simulation, "
-            f"not of the {simulator}"
-        )
-    return Checkpoint(path, header, int(header["done"]), leaves)
+            f"{path!r} is not a readable jaxgran checkpoint ({_reason(path, err)})"
+        ) from None
+    return Checkpoint(path, header, header["done"], leaves)
+
+
+def _reason(path, err):
+    """Why numpy could not read ``path``, in a line (its advice to unpickle not repeated)."""
+    if "pickle" in str(err):
+        with open(path, "rb") as fh:
+            pickled = fh.read(1) == b"\x80"  # the first byte of a pickle of protocol 2 or later
+        return "it holds pickled data, which jaxgran never loads" if pickled else (
+            "it is not an .npz archive")  # fmt: skip
+    return f"{type(err).__name__}: {err}".splitlines()[0][:200]

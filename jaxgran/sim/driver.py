@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import importlib
 import math
+import operator
 import os
 import sys
 import time
@@ -66,7 +67,9 @@ class Simulator:
     replica (traceable: the driver ``vmap``s it over points and replicas); ``advance(state, n)``:
     n ticks of a state with leading (points, replicas) axes; ``fresh(state)``: the observables
     restarted (after equilibration); ``collisions(state)``: collisions since they restarted;
-    ``ticks_per_tau``: ticks per mean free time."""
+    ``ticks_per_tau``: ticks per mean free time; ``check(state, points, done, start)``: raise
+    ``ValueError`` unless a state read from a file is one the engines can run ``done`` ticks
+    into its run, the observables restarted at tick ``start``."""
 
     name: str
     init: Callable
@@ -74,13 +77,16 @@ class Simulator:
     fresh: Callable
     collisions: Callable
     ticks_per_tau: int
+    check: Callable
 
 
-def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -> Simulator:
+def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
+              check) -> Simulator:  # fmt: skip
     """The :class:`Simulator` of ``engine`` (None: :func:`default_engine`) for the simulator
     package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
     provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
-    key)`` and ``fresh(s, config)`` of one replica."""
+    key)`` and ``fresh(s, config)`` of one replica, ``check(s, points, config, done, start)``
+    of a batch."""
     module = engine_module(name, engine)
     return Simulator(
         name=name,
@@ -89,6 +95,7 @@ def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau) -
         fresh=lambda s: _fresh_batch(s, fresh, config),
         collisions=collisions,
         ticks_per_tau=ticks_per_tau,
+        check=lambda s, q, done, start: check(s, q, config, done, start),
     )
 
 
@@ -151,6 +158,10 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
                 f"the checkpoint {resume.path} is {done} ticks into its run, past the "
                 f"collision_times={collision_times:g} asked for ({n_total} ticks)"
             )
+        try:  # before any engine indexes memory with what the file says
+            sim.check(jax.device_get(state), points, done, n_equil if done >= n_equil else 0)
+        except ValueError as err:
+            raise ValueError(f"{resume.path} is not a state this run can continue: {err}") from None
     state = sim.advance(state, 0)  # compiles (or loads numba's cache) before any clock
     sampling = done >= n_equil
     t_sample, c_sample = (time.perf_counter(), sim.collisions(state)) if sampling else (None, 0)
@@ -203,6 +214,11 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
     saved = None if resume is None else ckpt.load(resume, name)
     if saved is not None and lags is None:
         lags = saved.options["lags"]
+        collision_times_lags = saved.options["collision_times"]  # the grid was made for these
+    else:
+        collision_times_lags = collision_times
+    if lags is not None:
+        lags = check_lags(lags, float(collision_times_lags) * ticks_per_tau)
     config = configure(points, max_lag=longest, lags=lags)
     header = ckpt.run_header(
         name, points, replicas=replicas, key=key, equilibration=equilibration,
@@ -320,6 +336,22 @@ def _check_run_length(collision_times, ticks_per_tau, name, lags_per_tick):
             f"collision_times={collision_times:g} is too short for an MSD of two lags "
             f"(at least {shortest:g} mean free times with {name}={ticks_per_tau})"
         )
+
+
+def check_lags(lags, ticks):
+    """``lags`` (a lag grid given, or read from a checkpoint) as a tuple of ints; ``ValueError``
+    unless they rise strictly from at least 1 to at most ``ticks`` (the run's length), as the
+    grid of a fresh run (:func:`jaxgran.sim.observables.log_lags`) does."""
+    try:
+        out = tuple(operator.index(x) for x in lags)
+    except TypeError:
+        raise ValueError(f"lags must be a sequence of integers, got {lags!r}"[:200]) from None
+    if not out or out[0] < 1 or any(b <= a for a, b in zip(out, out[1:])) or out[-1] > ticks:
+        raise ValueError(
+            f"lags must rise strictly from 1 or more to at most the run's {ticks:g} ticks, got "
+            f"{len(out)} lags from {out[:1]} to {out[-1:]}"
+        )
+    return out
 
 
 def check_memory(estimate, what, advice="fewer particles, tracers or replicas"):

@@ -262,3 +262,33 @@ def common_observables(s, config, tick, fit_from=0.2) -> dict:
         msd=msd,
         msd_groups=msd_groups,
     )
+
+
+def expect(ok, text):
+    """Raise ``ValueError(text)`` unless ``ok`` holds everywhere: one invariant of a state read
+    from a file, checked before any engine indexes memory with it."""
+    if not np.all(ok):
+        raise ValueError(text)
+
+
+def check_observed(lagged, sums: Sums, grid: LagGrid, first, last):
+    """Refuse observables (host arrays with any leading batch axes) that are not what recording
+    the ticks ``first`` … ``last`` leaves: in each of ``lagged`` (an MSD, a VACF) the origins'
+    ticks in the ring and the count of origins per lag (so a lag grid that is not the one the
+    sums were made on is caught), sums that are finite; ``samples`` in :class:`Sums`."""
+    e, K = grid.origin_every, grid.origins
+    lags = np.asarray(grid.lags)
+    first_origin, last_origin = -(-first // e), last // e
+    count = np.maximum(np.where(last - lags >= first, (last - lags) // e - first_origin + 1, 0), 0)
+    steps = np.full(K, -1)
+    for m in range(max(first_origin, last_origin - K + 1), last_origin + 1):
+        steps[m % K] = m * e
+    for x in lagged:
+        name = type(x).__name__
+        expect(np.isfinite(x.sum), f"the {name} sums are not finite")
+        expect(np.isfinite(x.origin_r), f"the {name}'s origins are not finite")
+        expect(x.origin_step == steps, f"the {name}'s time origins are not those of its ticks")
+        expect(x.count == count, f"the {name}'s counts per lag do not fit its lag grid")
+    expect(sums.samples == max(last - first + 1, 0), "the running sums' sample count is wrong")
+    for f in ("T", "T0", "Tmix", "a2"):
+        expect(np.isfinite(getattr(sums, f)), f"the running sum of {f} is not finite")

@@ -44,7 +44,18 @@ from .. import driver
 from ..driver import Simulator, check_engine, results
 from ..observables import common_observables
 from .jax_engine import step
-from .state import BINS, C2_MAX, Config, Model, State, fresh, init, make_config, model
+from .state import (
+    BINS,
+    C2_MAX,
+    Config,
+    Model,
+    State,
+    check_state,
+    fresh,
+    init,
+    make_config,
+    model,
+)
 
 __all__ = ["Config", "Model", "State", "advance", "init", "make_config", "measure", "model",
            "run", "step"]  # fmt: skip
@@ -109,6 +120,7 @@ def simulator(config: Config, engine=None) -> Simulator:
         init=init,
         fresh=fresh,
         collisions=_collisions,
+        check=check_state,
         ticks_per_tau=config.steps_per_collision,
     )
 

@@ -293,3 +293,38 @@ def observe(s: State, config: Config) -> State:
         msd=s.msd.record(s.step, s.particles.rt, config),
         sums=s.sums.record(means, s.model.mass_ratio, N, N0),
     )
+
+
+def check_state(s: State, points: Params, config: Config, done, start):
+    """Refuse (``ValueError``) a batch of host states (leading axes: points, replicas) that
+    would run wrong: its model not that of ``points``, velocities or positions not finite,
+    speed bounds below the largest speed (they set the collision rate's majorant: a bound of
+    −1 meant no collision), a carried fraction outside [0, 1), not ``done`` steps into its
+    run, or observables that are not those of the steps after ``start``."""
+    from ..driver import flatten_batch
+    from ..observables import check_observed, expect
+
+    want = jax.device_get(jax.vmap(lambda q: model(q, config))(points))
+    for f in dataclasses.fields(Model):
+        saved, asked = getattr(s.model, f.name), getattr(want, f.name)
+        expect(np.isclose(saved, np.expand_dims(asked, 1), rtol=1e-12, atol=0),
+               f"its model's {f.name} is not that of its parameters")  # fmt: skip
+    s = flatten_batch(s, s.time.shape, np.asarray)
+    p = s.particles
+    expect(np.isfinite(p.vel), "a velocity is not finite")
+    expect(np.isfinite(p.rt), "a tracer position is not finite")
+    v2 = p.vel[..., 0] ** 2 + p.vel[..., 1] ** 2
+    largest = np.stack([v2[:, : config.particles].max(1), v2[:, config.particles :].max(1)], 1)
+    expect(np.isfinite(p.speed2_bound) & (p.speed2_bound >= largest * (1 - 1e-12))
+           & (p.speed2_bound > 0), "a speed bound is below the largest speed")  # fmt: skip
+    expect(np.isfinite(p.moments) & (p.moments > 0), "a velocity moment is not positive")
+    expect((s.carry >= 0) & (s.carry < 1), "a carried candidate fraction is outside [0, 1)")
+    expect(s.step == done, f"the state is not {done} steps into its run")
+    expect(np.isclose(s.time, (done - start) * s.model.dt, rtol=1e-9), "the observed time is wrong")
+    for f in ("collisions_gg", "collisions_tg", "violations"):
+        expect(getattr(s.tally, f) >= 0, f"the tally of {f} is negative")
+    check_observed((s.msd,), s.sums, config, start + 1, done)
+    d, e = s.distributions, config.steps_per_collision
+    expect(d.snapshots == done // e - start // e, "the snapshots' count is wrong")
+    expect(np.isfinite(d.a2_tracer), "the tracer kurtosis is not finite")
+    expect(d.histogram >= 0, "a histogram count is negative")

@@ -63,6 +63,7 @@ from .state import (
     Config,
     Model,
     State,
+    check_state,
     cloud_centres,
     fresh,
     from_positions,
@@ -103,6 +104,7 @@ def simulator(config: Config, engine=None) -> Simulator:
         init=init,
         fresh=fresh,
         collisions=_collisions,
+        check=check_state,
         ticks_per_tau=config.samples_per_collision,
     )
 

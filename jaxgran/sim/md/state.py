@@ -383,3 +383,68 @@ def min_gap(s: State, config: Config):
     kind = (jnp.arange(config.total) >= N).astype(jnp.int32)
     gap = jnp.sqrt(jnp.sum(d * d, -1)) - m.contact[kind[:, None] + kind[None, :]]
     return jnp.min(jnp.where(jnp.eye(config.total, dtype=bool), jnp.inf, gap))
+
+
+def check_state(s: State, points: Params, config: Config, done, start):
+    """Refuse (``ValueError``) a batch of host states (leading axes: points, replicas) that
+    the engines cannot run safely: the numba engine indexes memory with the cells, slots,
+    members, partners and block minima, so each is checked against its range and the others.
+    A saved state is synchronised (every t_ref 0, the clock at or before 0), its model that of
+    ``points``, each particle in its cell's slot and inside the cell, no event before the
+    clock, ``done`` ticks into its run with the observables restarted at tick ``start``."""
+    from ..driver import flatten_batch
+    from ..observables import check_observed, expect
+
+    G, C, P, N = config.grid, config.capacity, config.total, config.particles
+    want = jax.device_get(jax.vmap(lambda q: model(q, config))(points))
+    for f in dataclasses.fields(Model):
+        saved, asked = getattr(s.model, f.name), getattr(want, f.name)
+        expect(np.isclose(saved, np.expand_dims(asked, 1), rtol=1e-12, atol=0),
+               f"its model's {f.name} is not that of its parameters")  # fmt: skip
+    s = flatten_batch(s, s.time.shape, np.asarray)
+    p, ev, B = s.particles, s.events, s.time.shape[0]
+    expect((p.cell >= 0) & (p.cell < G * G), f"a particle's cell is outside [0, {G * G})")
+    expect((p.slot >= 0) & (p.slot < C), f"a particle's slot is outside [0, {C})")
+    expect((p.members >= -1) & (p.members < P), f"a cell member is outside [-1, {P})")
+    expect(np.sum(p.members >= 0, axis=(1, 2)) == P, f"the cells do not hold {P} particles")
+    rows, batch = np.arange(B)[:, None], np.arange(P)
+    expect(p.members[rows, p.cell, p.slot] == batch, "a particle is not in its cell's slot")
+    expect(np.isfinite(p.slots), "a position or velocity is not finite")
+    r = p.slots[rows, p.cell, p.slot]
+    expect(r[..., 4] == 0, "the state is not synchronised (a particle's t_ref is not 0)")
+    a = s.model.cell[:, None]
+    tol = 1e-9 * a
+    for axis, index in ((0, p.cell % G), (1, p.cell // G)):
+        x = r[..., axis]
+        expect((x >= index * a - tol) & (x <= (index + 1) * a + tol), "a particle is outside its cell")
+    expect(p.count >= 0, "a collision counter is negative")
+    expect(np.isfinite(s.clock) & (s.clock <= 0), "the clock is not at or before 0")
+    expect(np.all(np.isinf(ev.time[:, P:]) & (ev.time[:, P:] > 0)), "a padding event is not +inf")
+    expect(~np.isnan(ev.time) & (ev.time >= s.clock[:, None]), "an event comes before the clock")
+    expect(np.isin(ev.kind, (COLLISION, CROSS_X, CROSS_Y)), "an event's kind is unknown")
+    collides = ev.kind == COLLISION
+    partner = np.where(collides, ev.partner, 0)
+    expect((ev.partner >= -1) & (ev.partner < P), f"an event's partner is outside [-1, {P})")
+    expect(~collides | ((ev.partner >= 0) & (ev.partner != batch)), "a collision has no partner")
+    expect(~collides | ((ev.partner_count >= 0) & (ev.partner_count <= p.count[rows, partner])),
+           "a collision's partner counter is ahead of the partner's")  # fmt: skip
+    blocks = ev.time.reshape(B, config.blocks, config.block)
+    first = config.block * np.arange(config.blocks)
+    expect((ev.block_arg >= first) & (ev.block_arg < first + config.block),
+           "a block's earliest event is outside the block")  # fmt: skip
+    expect(ev.block_min == blocks.min(axis=2), "a block minimum is not its block's")
+    expect(ev.time[rows, ev.block_arg] == ev.block_min, "a block's earliest event is not its minimum")
+    ticks = done - start
+    expect(s.tick == ticks, f"{ticks} samples are done since the restart, not {s.tick.ravel()[0]}")
+    expect(np.isclose(s.time, ticks * s.model.dt_sample, rtol=1e-9), "the observed time is wrong")
+    t = s.tally
+    for f in ("collisions_gg", "collisions_tg", "collisions_tt", "crossings", "stale"):
+        expect(getattr(t, f) >= 0, f"the tally of {f} is negative")
+    expect(np.isfinite(t.virial), "the virial is not finite")
+    expect((s.health.overflow == 0) & (s.health.stalls == 0),
+           "its run is invalid (a cell overflow or a stalled interval)")  # fmt: skip
+    check_observed((s.msd, s.vacf), s.sums, config, 0, ticks - 1)
+    c = s.cloud
+    expect(c.samples == len(range(0, ticks, config.origin_every)), "the profiles' samples are wrong")
+    expect(np.isfinite(c.v2), "the profiles are not finite")
+    expect(c.counts >= 0, "a profile count is negative")
