@@ -127,9 +127,14 @@ def _check_header(path, header, simulator):
     """Refuse a header that lacks a field the resume reads, or holds it with the wrong type."""
     if not isinstance(header, dict) or "format" not in header:
         raise _Refused(f"{path!r} is not a jaxgran checkpoint")
-    if not _is(header["format"], _INT) or header["format"] != FORMAT:
+    if not _is(header["format"], _INT):  # "3", 3.0: not a format this code wrote
         raise _Refused(
-            f"{path!r} is a checkpoint of format {header['format']!r}; this jaxgran reads "
+            f"{path!r}: the checkpoint's header has no whole number for 'format' (got "
+            f"{header['format']!r} of type {type(header['format']).__name__})"[:200]
+        )
+    if header["format"] != FORMAT:
+        raise _Refused(
+            f"{path!r} is a checkpoint of format {header['format']}; this jaxgran reads "
             f"format {FORMAT} only (rerun the simulation)"
         )
     if header.get("simulator") != simulator:
@@ -165,8 +170,9 @@ def _declared_sizes(archive, path, leaves):
     size = os.path.getsize(path)
     for i in range(leaves):
         with archive.zip.open(f"leaf{i}.npy") as fh:
+            version = np.lib.format.read_magic(fh)
             read = {(1, 0): np.lib.format.read_array_header_1_0,
-                    (2, 0): np.lib.format.read_array_header_2_0}.get(np.lib.format.read_magic(fh))  # fmt: skip
+                    (2, 0): np.lib.format.read_array_header_2_0}.get(version)  # fmt: skip
             if read is None:
                 raise _Refused(f"{path!r}: array {i} is of an .npy version jaxgran does not write")
             shape, _, dtype = read(fh)

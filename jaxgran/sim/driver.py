@@ -212,13 +212,14 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
             )
         longest = max(int(round(max_lag * ticks_per_tau)), 2)
     saved = None if resume is None else ckpt.load(resume, name)
-    if saved is not None and lags is None:
-        lags = saved.options["lags"]
-        collision_times_lags = saved.options["collision_times"]  # the grid was made for these
-    else:
-        collision_times_lags = collision_times
-    if lags is not None:
-        lags = check_lags(lags, float(collision_times_lags) * ticks_per_tau)
+    if saved is not None and lags is None:  # the grid was made for the saved collision_times
+        try:
+            ticks_saved = float(saved.options["collision_times"]) * ticks_per_tau
+            lags = check_lags(saved.options["lags"], ticks_saved)
+        except ValueError as err:
+            raise ValueError(f"{saved.path}: the checkpoint's {err}") from None
+    elif lags is not None:
+        lags = check_lags(lags, float(collision_times) * ticks_per_tau)
     config = configure(points, max_lag=longest, lags=lags)
     header = ckpt.run_header(
         name, points, replicas=replicas, key=key, equilibration=equilibration,

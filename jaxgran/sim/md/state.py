@@ -395,7 +395,7 @@ def check_state(s: State, points: Params, config: Config, done, start):
     from ..driver import flatten_batch
     from ..observables import check_observed, expect
 
-    G, C, P, N = config.grid, config.capacity, config.total, config.particles
+    G, C, P = config.grid, config.capacity, config.total
     want = jax.device_get(jax.vmap(lambda q: model(q, config))(points))
     for f in dataclasses.fields(Model):
         saved, asked = getattr(s.model, f.name), getattr(want, f.name)
@@ -416,7 +416,9 @@ def check_state(s: State, points: Params, config: Config, done, start):
     tol = 1e-9 * a
     for axis, index in ((0, p.cell % G), (1, p.cell // G)):
         x = r[..., axis]
-        expect((x >= index * a - tol) & (x <= (index + 1) * a + tol), "a particle is outside its cell")
+        expect(
+            (x >= index * a - tol) & (x <= (index + 1) * a + tol), "a particle is outside its cell"
+        )
     expect(p.count >= 0, "a collision counter is negative")
     expect(np.isfinite(s.clock) & (s.clock <= 0), "the clock is not at or before 0")
     expect(np.all(np.isinf(ev.time[:, P:]) & (ev.time[:, P:] > 0)), "a padding event is not +inf")
@@ -433,7 +435,9 @@ def check_state(s: State, points: Params, config: Config, done, start):
     expect((ev.block_arg >= first) & (ev.block_arg < first + config.block),
            "a block's earliest event is outside the block")  # fmt: skip
     expect(ev.block_min == blocks.min(axis=2), "a block minimum is not its block's")
-    expect(ev.time[rows, ev.block_arg] == ev.block_min, "a block's earliest event is not its minimum")
+    expect(
+        ev.time[rows, ev.block_arg] == ev.block_min, "a block's earliest event is not its minimum"
+    )
     ticks = done - start
     expect(s.tick == ticks, f"{ticks} samples are done since the restart, not {s.tick.ravel()[0]}")
     expect(np.isclose(s.time, ticks * s.model.dt_sample, rtol=1e-9), "the observed time is wrong")
@@ -445,6 +449,8 @@ def check_state(s: State, points: Params, config: Config, done, start):
            "its run is invalid (a cell overflow or a stalled interval)")  # fmt: skip
     check_observed((s.msd, s.vacf), s.sums, config, 0, ticks - 1)
     c = s.cloud
-    expect(c.samples == len(range(0, ticks, config.origin_every)), "the profiles' samples are wrong")
+    expect(
+        c.samples == len(range(0, ticks, config.origin_every)), "the profiles' samples are wrong"
+    )
     expect(np.isfinite(c.v2), "the profiles are not finite")
     expect(c.counts >= 0, "a profile count is negative")

@@ -1,0 +1,227 @@
+"""Hardening, round 2 (issue 30): crafted checkpoints, headers against the saved state,
+abbreviated options, fit and report inputs, output names, one-line messages."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import jaxgran as jg
+from jaxgran import cli, dsmc, md
+from jaxgran.sim.checkpoint import load as load_checkpoint
+
+P = jg.Params(alpha=0.8, phi=jg.solid_fraction(0.1))
+RUNS = dict(  # the runs of test_hardening.py (one process compiles each once)
+    dsmc=(dsmc, P, dict(particles=100, tracers=8, collision_times=4, equilibration=1)),
+    md=(md, P.replace(alpha=0.9), dict(particles=100, tracers=2, collision_times=2,
+                                       equilibration=1)),
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished small run's checkpoint of each simulator: {name: (path, leaf index by
+    path in the state, results)}."""
+    out = {}
+    for name, (module, p, kw) in RUNS.items():
+        path = tmp_path_factory.mktemp(name) / "base.npz"
+        results, state, _ = module.run(p, checkpoint=path, **kw)
+        paths = jax.tree_util.tree_flatten_with_path(state)[0]
+        index = {jax.tree_util.keystr(k).lstrip("."): i for i, (k, _) in enumerate(paths)}
+        out[name] = path, index, results
+    return out
+
+
+def crafted(src, dst, header=None, leaves=None, index=None):
+    """A copy of the checkpoint ``src`` at ``dst``: ``header(h)`` returns the new header,
+    ``leaves`` maps a leaf's path (``particles.cell``) to ``f(array)`` giving its new value."""
+    with np.load(src) as archive:
+        h = json.loads(str(archive["header"]))
+        arrays = {k: archive[k].copy() for k in archive.files if k != "header"}
+    for name, f in (leaves or {}).items():
+        key = f"leaf{index[name]}"
+        arrays[key] = f(arrays[key])
+    h = header(h) if header else h
+    np.savez(dst, header=np.array(json.dumps(h)), **arrays)
+    return dst
+
+
+def at(value, i=3):
+    """``f(array)``: the array with the entry of particle (or block) ``i`` of the first
+    replica set to ``value``."""
+
+    def f(x):
+        x = x.copy()
+        x[0, 0, i] = value
+        return x
+
+    return f
+
+
+def options(**kw):
+    return lambda h: {**h, "options": {**h["options"], **kw}}
+
+
+def params(**kw):
+    return lambda h: {**h, "params": {**h["params"], **kw}}
+
+
+def without(key):
+    return lambda h: {k: v for k, v in h.items() if k != key}
+
+
+def one_line(capsys, argv, text):
+    """``jaxgran ARGV`` in this process: exit status 2 and one line on stderr with ``text``."""
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert text in lines[0], lines[0]
+
+
+# 1.1, 1.6, 1.8: a crafted checkpoint is refused before any engine touches it
+
+CRAFTED = [
+    # the numba engine indexed memory with these (segmentation fault, a hang, wrapped indices)
+    ("md", None, {"particles.cell": at(10**6)}, "a particle's cell is outside [0, 100)"),
+    ("md", None, {"particles.cell": at(-5)}, "a particle's cell is outside"),
+    ("md", None, {"events.partner": at(10**6)}, "an event's partner is outside [-1, 102)"),
+    ("md", None, {"particles.slot": at(-(10**6))}, "a particle's slot is outside"),
+    ("md", None, {"particles.members": lambda x: np.full_like(x, -1)}, "the cells do not hold"),
+    ("md", options(engine="jax"), {"particles.cell": at(10**6)}, "cell is outside"),
+    ("md", None, {"events.block_arg": at(10**6, 0)}, "a block's earliest event is outside"),
+    ("md", None, {"events.kind": at(7)}, "an event's kind is unknown"),
+    ("md", None, {"particles.slots": lambda x: x * np.nan}, "a position or velocity is not fin"),
+    ("md", None, {"particles.members": lambda x: x[..., ::-1]}, "not in its cell's slot"),
+    ("md", None, {"model.box": lambda x: 2 * x}, "its model's box is not that of its parameters"),
+    # headers against the saved state (1.6)
+    ("dsmc", lambda h: {**h, "done": -150}, None, "no whole number >= 0 for 'done'"),
+    ("dsmc", lambda h: {**h, "done": h["done"] + 0.7}, None, "no whole number >= 0 for 'done'"),
+    ("dsmc", lambda h: {**h, "done": h["done"] - 50}, None, "the state is not 200 steps into"),
+    ("md", lambda h: {**h, "done": h["done"] - 10}, None, "samples are done since the restart"),
+    (
+        "dsmc",
+        lambda h: options(lags=[x + 1 for x in h["options"]["lags"]])(h),
+        None,
+        "the MSD's counts per lag do not fit its lag grid",
+    ),  # fmt: skip
+    ("dsmc", options(lags=[0.5, "x"]), None, "the checkpoint's lags must be a sequence of int"),
+    ("dsmc", options(lags=[3, 2]), None, "the checkpoint's lags must rise strictly"),
+    ("dsmc", None, {"particles.speed2_bound": lambda x: -np.ones_like(x)}, "a speed bound is bel"),
+    ("dsmc", None, {"carry": lambda x: x + 1}, "a carried candidate fraction is outside [0, 1)"),
+    ("dsmc", None, {"particles.vel": lambda x: x * np.inf}, "a velocity is not finite"),
+    # broken headers that were tracebacks (1.8) and misleading messages (1.13)
+    ("dsmc", without("options"), None, "no 'params' or no 'options'"),
+    ("dsmc", without("params"), None, "no 'params' or no 'options'"),
+    ("dsmc", without("done"), None, "no whole number >= 0 for 'done' (got None)"),
+    ("dsmc", lambda h: {**h, "done": None}, None, "no whole number >= 0 for 'done' (got None)"),
+    ("dsmc", params(alpha=0.8), None, "no list of numbers for params.alpha (got 0.8)"),
+    ("dsmc", params(alpha=[]), None, "no list of numbers for params.alpha (got [])"),
+    ("dsmc", params(alpha=[0.8, 0.8]), None, "params of different lengths"),
+    ("dsmc", options(particles="100"), None, "no int for options.particles (got '100')"),
+    ("dsmc", options(kick=0), None, "no bool for options.kick (got 0)"),
+    ("dsmc", lambda h: {**h, "format": "3"}, None, "no whole number for 'format' (got '3' of"),
+    ("md", lambda h: {**h, "simulator": "dsmc"}, None, "of the dsmc simulation, not of the md"),
+]
+
+
+@pytest.mark.parametrize("name, header, leaves, text", CRAFTED)
+def test_a_crafted_checkpoint_is_refused(finished, tmp_path, name, header, leaves, text):
+    module, p, kw = RUNS[name]
+    src, index, _ = finished[name]
+    path = crafted(src, tmp_path / "evil.npz", header, leaves, index)
+    engine = (header or (lambda h: h))(json.loads(str(np.load(src)["header"])))
+    engine = engine.get("options", {}).get("engine", "numba")  # its engine, for the library
+    longer = {**kw, "collision_times": kw["collision_times"] + 1, "engine": engine}
+    with pytest.raises(ValueError) as err:
+        module.run(p, resume=path, **longer)
+    assert text in str(err.value) and len(str(err.value).splitlines()) == 1, str(err.value)
+    assert str(path) in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "name, header, leaves, text",
+    [CRAFTED[0], CRAFTED[4], CRAFTED[21], CRAFTED[26]],
+    ids=["cell", "members", "no-options", "alpha-scalar"],
+)
+def test_a_crafted_checkpoint_is_one_line_in_the_cli(finished, tmp_path, capsys, name, header,
+                                                     leaves, text):  # fmt: skip
+    src, index, _ = finished[name]
+    path = crafted(src, tmp_path / "evil.npz", header, leaves, index)
+    one_line(capsys, [name, "--resume", str(path), "--checkpoint", str(tmp_path / "o.npz")], text)
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_the_clean_checkpoints_still_resume(finished, tmp_path):
+    """The checks accept what the engines write: a finished run resumed to its own end."""
+    for name, (module, p, kw) in RUNS.items():
+        src, index, results = finished[name]
+        copy = crafted(src, tmp_path / f"{name}.npz")
+        again, _, _ = module.run(p, resume=copy, **kw)
+        assert again[0]["D0"] == results[0]["D0"]
+
+
+def test_a_special_file_is_not_read(tmp_path):
+    """/dev/zero said 'holds pickled data'; a FIFO hung."""
+    import os
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", fifo):
+        with pytest.raises(ValueError, match="is not a regular file"):
+            load_checkpoint(path, "dsmc")
+
+
+def test_a_declared_shape_larger_than_the_file_is_refused(finished, tmp_path):
+    """A leaf whose .npy header declares (100000, 100000): refused before numpy allocates it."""
+    src, _, _ = finished["dsmc"]
+    path = crafted(src, tmp_path / "big.npz")
+    with np.load(path) as archive:
+        arrays = {k: archive[k] for k in archive.files}
+    import zipfile
+
+    huge = np.lib.format.header_data_from_array_1_0(np.zeros((1, 1)))
+    huge["shape"] = (100000, 100000)
+    with zipfile.ZipFile(path, "w") as z:
+        for k, v in arrays.items():
+            with z.open(f"{k}.npy", "w") as fh:
+                if k == "leaf0":
+                    np.lib.format.write_array_header_1_0(fh, huge)
+                    fh.write(b"\0" * 8)
+                else:
+                    np.lib.format.write_array(fh, v)
+    with pytest.raises(ValueError, match=r"declares a shape \[100000, 100000\] larger than"):
+        load_checkpoint(path, "dsmc")
+
+
+# 1.2: no abbreviated options (a resume took only the typed token as explicit)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["dsmc", "--collision-t", "20"],
+        ["md", "--part", "300", "--density", "0.1"],
+        ["coefficients", "--alpha", "0.8", "--mass", "2"],
+        ["fit", "x.csv", "--target", "D0", "--free", "lam", "--fix", "alpha=0.8"],
+        [
+            "phase-diagram",
+            "--alpha",
+            "0.9",
+            "--size-ratio",
+            "1:2:3",
+            "--mass-ratio",
+            "1:2:3",
+            "--out",
+            "x",
+            "--lo",
+        ],
+    ],  # fmt: skip
+)
+def test_abbreviated_options_are_refused(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.build_parser().parse_args(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unrecognized arguments" in err[0], err
