@@ -114,6 +114,12 @@ def check_params(p: Params) -> Params:
     """Return ``p`` with ``alpha0`` resolved (:meth:`Params.resolved`) and every field
     checked (see :func:`check`)."""
     values = {f: getattr(p, f) for f in DOMAINS if hasattr(p, f)}
+    for f, v in values.items():  # a list is not an array: the theory's arithmetic would fail
+        if isinstance(v, (list, tuple)):
+            raise ValueError(
+                f"{f} must be a number or an array, got a {type(v).__name__}: write "
+                f"np.array({list(v)!r})"[:200]
+            )
     # an unset alpha0 takes the checked alpha: a bad alpha is reported as alpha
     return p.replace(**{f: check(f, v) for f, v in values.items() if v is not None}).resolved()
 

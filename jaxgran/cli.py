@@ -52,6 +52,8 @@ def _params(args, **fixed):
 def _coefficients(args):
     from .theory import DESCRIPTIONS, coefficients
 
+    if args.sonine is None and (args.P is not None or args.P0 is not None):
+        raise ValueError("--P and --P0 are the orders of --sonine K: give --sonine too")
     p = _params(args)
     values = {k: float(v) for k, v in coefficients(p).items()}
     _trusted(values)
@@ -84,7 +86,7 @@ def _sonine(p, args):
     from .sonine import solve
 
     K = args.sonine
-    s = solve(p, args.P or K, args.P0 or K, K)
+    s = solve(p, K if args.P is None else args.P, K if args.P0 is None else args.P0, K)
     values = dict(
         order=K, P=s.P, P0=s.P0, K=s.K, delta_star=float(s.delta_star),
         a=[float(x) for x in s.a], gamma0=float(s.gamma0), b=[float(x) for x in s.b],
@@ -329,6 +331,11 @@ def _fit(args):
         except ValueError:
             raise ValueError(f"--fixed {name}={value}: the value is not a number") from None
     data = read_table(args.data)
+    if data.empty:
+        raise ValueError(f"{args.data} has no data rows")
+    both = set(fixed) & set(args.free)
+    if both:
+        raise ValueError(f"--fixed {sorted(both)[0]} is also --free: a field is fixed or fitted")
     for column, value in args.where:
         if column not in data.columns:
             raise ValueError(f"--where {column}: {args.data} has no column {column!r}")
@@ -351,7 +358,7 @@ def _fit(args):
         "values": {n: float(result.values[n]) for n in result.names},
         "errors": {n: _json_number(result.errors[n]) for n in result.names},
         "covariance": [[_json_number(c) for c in row] for row in np.asarray(result.covariance)],
-        "chi2": float(result.chi2),
+        "chi2": _json_number(result.chi2),
         "dof": result.dof,
         "chi2_dof": _json_number(result.chi2_dof),
         "converged": bool(result.converged),
@@ -367,7 +374,7 @@ def _fit(args):
         print(f"  {n:<12}{out['values'][n]:>+20.10g}  ± {error}")
     chi2_dof = "undefined" if out["chi2_dof"] is None else f"{out['chi2_dof']:.4g}"
     print(
-        f"  chi2 = {out['chi2']:.6g}, dof = {out['dof']}, chi2/dof = {chi2_dof}, "
+        f"  chi2 = {result.chi2:.6g}, dof = {out['dof']}, chi2/dof = {chi2_dof}, "
         f"converged: {'yes' if out['converged'] else 'NO'}"
     )
     for flag in out["flags"]:
@@ -556,7 +563,9 @@ def build_parser():
     )
     fitp.add_argument("--starts", type=int, default=8, help="starting points (default 8)")
     fitp.add_argument("--optimizer", choices=("lbfgs", "adam"), default="lbfgs")
-    fitp.add_argument("--seed", type=int, default=0, help="draws the extra starting points")
+    fitp.add_argument(
+        "--seed", type=_seed, default=0, help="draws the extra starting points, in [0, 2^32)"
+    )
     fitp.add_argument("--json", action="store_true", help="print one JSON object")
     fitp.set_defaults(run=_fit)
     return parser

@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from ._io import atomic
 from .params import FIELDS, Params
 from .phase import phase_diagram, plot_phase_diagram
-from .report import read_row
+from .report import csv_rows, read_row
 from .theory import coefficients
 
 __all__ = ["DSMC_FIGURES", "FIGURES", "MD_FIGURES", "MD_LONG_FIGURES", "make_figures"]
@@ -475,10 +475,8 @@ def _kept_rows(out, label, methods):
     path = None if out is None else os.path.join(out, f"{label}.csv")
     if path is None or not os.path.exists(path):
         return []
-    with open(path, newline="") as fh:
-        old = list(csv.DictReader(fh))
     kept = []
-    for line, r in enumerate(old, start=2):
+    for line, r in csv_rows(path):
         r["method"] = r.get("method") or "DSMC"  # CSVs from before the MD had DSMC only
         if r["method"] not in methods:
             try:

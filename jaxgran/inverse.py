@@ -123,6 +123,9 @@ def read_table(path):
     import pandas as pd
 
     try:
+        with open(path, "rb") as fh:
+            if b"\0" in fh.read(1 << 16):
+                raise ValueError("it holds NUL bytes, so it is not a text CSV")
         return pd.read_csv(path)
     except (OSError, ValueError) as err:
         raise ValueError(f"cannot read the data file {os.fspath(path)!r}: {err}") from None
@@ -147,8 +150,9 @@ def _float_column(columns, name, ndim=1):
     x = columns[name]
     if not isinstance(x, jax.core.Tracer):
         x = np.asarray(x)
-        if not np.issubdtype(x.dtype, np.number):
-            raise ValueError(f"column {name!r} is not numeric")
+        if not np.issubdtype(x.dtype, np.number) or np.iscomplexobj(x):
+            kind = "complex" if np.iscomplexobj(x) else "not numeric"
+            raise ValueError(f"column {name!r} is {kind}: the data must be real numbers")
     x = jnp.asarray(x, dtype=jnp.result_type(float))
     if x.ndim != ndim:
         raise ValueError(f"column {name!r} must be 1-D, got shape {x.shape}")
@@ -215,10 +219,16 @@ def fit(
         raise ValueError(f"free must name distinct Params fields, got {names}")
     if optimizer not in ("lbfgs", "adam"):
         raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {optimizer!r}")
-    if int(starts) < 1:
-        raise ValueError(f"starts must be >= 1, got {starts}")
+    starts = _whole("starts", starts, 1)
+    if max_steps is not None:
+        max_steps = _whole("max_steps", max_steps, 1)
+    unknown = sorted(set(init or {}) - set(names))
+    if unknown:
+        raise ValueError(f"init names {unknown}, which are not free parameters {names}")
 
     columns = _columns(data)
+    _near_misses(columns)
+    _same_lengths(columns, [*targets, *(f"{t}_err" for t in targets), *FIELDS])
     y = jnp.stack([_float_column(columns, t) for t in targets], axis=1)
     err = jnp.stack([_float_column(columns, f"{t}_err") for t in targets], axis=1)
     if y.shape[0] * y.shape[1] < len(names):
@@ -265,7 +275,7 @@ def fit(
     else:
         u0 = u0[None]
     steps = max_steps or (200 if optimizer == "lbfgs" else 3000)
-    return _solve(
+    result = _solve(
         tuple(m for _, m in models),
         names,
         follows,
@@ -278,6 +288,53 @@ def fit(
         err,
         u0,
     )
+    chi2 = result.chi2
+    if not isinstance(chi2, jax.core.Tracer) and not np.isfinite(float(chi2)):
+        scale = float(jnp.max(jnp.maximum(jnp.abs(y), 1.0) / err))
+        raise ValueError(
+            f"chi2 is not finite at the best fit: the normalized residuals (model - value)/err "
+            f"overflow float64 (|value|/err up to {scale:.3g}); check the targets and their errors"
+        )
+    return result
+
+
+def _whole(name, value, lowest):
+    """``value`` as an int >= ``lowest`` (2.7 is refused, not rounded)."""
+    import operator
+
+    try:
+        value = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a whole number >= {lowest}, got {value!r}") from None
+    if value < lowest:
+        raise ValueError(f"{name} must be a whole number >= {lowest}, got {value}")
+    return value
+
+
+def _near_misses(columns):
+    """Refuse a column that is a Params field but for case or spaces (``ALPHA``, `` alpha``):
+    it would be ignored and the field would silently take its default."""
+    for column in columns:
+        if not isinstance(column, str) or column in FIELDS:
+            continue
+        near = column.strip().lower()
+        if near in FIELDS:
+            raise ValueError(
+                f"the data have a column {column!r}, which is not the field {near!r} (case or "
+                "spaces): rename it, or it would be ignored"
+            )
+
+
+def _same_lengths(columns, names):
+    """Refuse data whose used columns differ in length (naming the two)."""
+    lengths = {n: len(np.atleast_1d(columns[n])) for n in names if n in columns}
+    if len(set(lengths.values())) > 1:
+        first = next(iter(lengths))
+        other = next(n for n in lengths if lengths[n] != lengths[first])
+        raise ValueError(
+            f"the data's columns differ in length: {first!r} has {lengths[first]} rows, "
+            f"{other!r} has {lengths[other]}"
+        )
 
 
 def _residual_fn(models, names, follows, fixed, rows, y, err):
@@ -285,15 +342,25 @@ def _residual_fn(models, names, follows, fixed, rows, y, err):
     n = y.shape[0]
 
     def residuals(theta):
+        # an optimizer step that overflowed (θ not finite) is a point of infinite χ², not a
+        # domain error raised from inside the compiled loop: mask θ first, then the output
+        finite = jnp.all(jnp.isfinite(theta))
+        theta = jnp.where(finite, theta, jnp.stack([_safe(n) for n in names]))
         values = {**fixed, **rows, **dict(zip(names, theta))}
         if follows:
             values["alpha0"] = values["alpha"]
         leaves = {f: jnp.broadcast_to(jnp.asarray(values[f], y.dtype), (n,)) for f in FIELDS}
         p = Params(**leaves)
         predicted = jnp.stack([jax.vmap(m)(p) for m in models], axis=1)
-        return (predicted - y) / err
+        return jnp.where(finite, (predicted - y) / err, jnp.inf)
 
     return residuals
+
+
+def _safe(name):
+    """A value inside the domain of the free field ``name`` (where a masked θ is evaluated):
+    its map at u = 0."""
+    return {"alpha": 0.5, "alpha0": 0.5, "phi": 0.5 * PHI_MAX, "gstar": 0.0}.get(name, 1.0)
 
 
 def _from_u(names, u):
@@ -365,7 +432,7 @@ def _uncertainty(names, theta, J, r_flat, r, chi2, dof):
         chi2=chi2,
         chi2_dof=chi2 / dof if dof > 0 else jnp.full_like(chi2, jnp.nan),
         residuals=r,
-        converged=decrease <= _CONVERGED * (1.0 + chi2),
+        converged=jnp.isfinite(chi2) & (decrease <= _CONVERGED * (1.0 + chi2)),
         determined=determined,
         condition=condition,
         names=names,

@@ -41,16 +41,32 @@ def read_row(path, line, row):
         if None in row or None in row.values():
             raise ValueError("the row is cut short or has extra cells")
         return {k: _cell(k, v) for k, v in row.items() if v}
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:  # OverflowError: int(1e400)
         raise ValueError(f"{path}, line {line}: {err}") from None
+
+
+def csv_rows(path):
+    """The rows of the CSV file ``path`` as ``(line, csv.DictReader row)``; ``ValueError``
+    naming the file (and line) if it is not a readable text CSV: binary data, a cell past
+    the csv module's field limit. A UTF-8 byte-order mark is not part of the first name."""
+    out = []
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.DictReader(fh)
+            for r in reader:
+                out.append((reader.line_num, r))
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a UTF-8 text CSV") from None
+    except csv.Error as err:
+        raise ValueError(f"{path}, line {reader.line_num + 1}: {err}") from None
+    return out
 
 
 def _rows(folder, label):
     path = os.path.join(folder, f"{label}.csv")
     if not os.path.exists(path):
         return []
-    with open(path, newline="") as fh:
-        return [read_row(path, line, r) for line, r in enumerate(csv.DictReader(fh), start=2)]
+    return [read_row(path, line, r) for line, r in csv_rows(path)]
 
 
 def _g(x):
@@ -138,8 +154,24 @@ def validation_markdown(folder="figures") -> str:
     for label, title, table in sections:
         rows = _rows(folder, label)
         if rows:
-            parts.append(f"## {title}\n\nFrom `figures/{label}.csv`.\n\n" + "\n".join(table(rows)))
+            parts.append(f"## {title}\n\nFrom `figures/{label}.csv`.\n\n" + _table(table, rows,
+                         os.path.join(folder, f"{label}.csv")))  # fmt: skip
     return "\n\n".join(parts) + "\n"
+
+
+def _table(table, rows, path):
+    """``table(rows)`` as text; ``ValueError`` naming ``path`` where its rows lack a column the
+    table needs (a dropped column, an empty cell) or hold a zero theory value."""
+    try:
+        return "\n".join(table(rows))
+    except KeyError as err:
+        raise ValueError(
+            f"{path}: a row has no {err.args[0]!r} (a dropped column or an empty cell)"
+        ) from None
+    except ZeroDivisionError:
+        raise ValueError(f"{path}: a theory value (theory_ratio, theory_D0) is 0") from None
+    except (StopIteration, TypeError) as err:
+        raise ValueError(f"{path}: its rows do not make the table ({err})") from None
 
 
 def write_validation(folder="figures", out="docs/validation.md") -> str:

@@ -73,7 +73,11 @@ def without(key):
 
 def one_line(capsys, argv, text):
     """``jaxgran ARGV`` in this process: exit status 2 and one line on stderr with ``text``."""
-    assert cli.main(argv) == 2
+    try:
+        rc = cli.main(argv)
+    except SystemExit as stop:  # argparse's errors
+        rc = stop.code
+    assert rc == 2
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert "Traceback" not in err and len(lines) == 1, err
@@ -225,3 +229,140 @@ def test_abbreviated_options_are_refused(argv, capsys):
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unrecognized arguments" in err[0], err
+
+
+# 1.3-1.5, 1.7, 1.10, 1.14 and the debatable fit inputs: one clear line each
+
+DATA = dict(alpha=[0.8, 0.7], phi=[0.1, 0.1], D0=[0.30, 0.35], D0_err=[0.01, 0.01])
+
+
+@pytest.mark.parametrize(
+    "change, kw, text",
+    [
+        (dict(D0=[0.3 + 1j, 0.35]), {}, "column 'D0' is complex"),  # was a ComplexWarning
+        (dict(D0_err=[0.01]), {}, "columns differ in length: 'D0' has 2 rows, 'D0_err' has 1"),
+        (dict(D0=[1e300, 1e300]), {}, "chi2 is not finite at the best fit"),  # "converged"
+        (dict(D0_err=[1e-300, 1e-300]), {}, "chi2 is not finite"),  # was a CpuCallback trace
+        (dict(ALPHA=[0.8, 0.7]), {}, "a column 'ALPHA', which is not the field 'alpha'"),
+        ({" alpha": [0.8, 0.7]}, {}, "a column ' alpha', which is not the field 'alpha'"),
+        ({}, dict(init=dict(lamb=2.0)), "init names ['lamb'], which are not free"),
+        ({}, dict(starts=2.7), "starts must be a whole number >= 1, got 2.7"),
+        ({}, dict(max_steps=0), "max_steps must be a whole number >= 1, got 0"),
+    ],
+)
+def test_fit_refuses_bad_data_in_one_line(change, kw, text):
+    data = {**DATA, **change}
+    if "ALPHA" in change or " alpha" in change:
+        del data["alpha"]
+    with pytest.raises(ValueError) as err:
+        jg.fit("D0", data, free="lam", **kw)
+    assert text in str(err.value) and len(str(err.value).splitlines()) == 1, str(err.value)
+
+
+def test_a_list_field_is_named():
+    """Params(alpha=[0.8, 0.9]) passed the domain check, then failed on 'list' ** int."""
+    with pytest.raises(ValueError, match=r"alpha must be a number or an array, got a list"):
+        jg.D0(jg.Params(alpha=[0.8, 0.9]))
+
+
+@pytest.fixture(scope="module")
+def tables(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("data")
+    (folder / "ok.csv").write_text("alpha,phi,D0,D0_err\n0.8,0.1,0.30,0.01\n0.7,0.1,0.35,0.01\n")
+    (folder / "header.csv").write_text("alpha,phi,D0,D0_err\n")
+    (folder / "nul.csv").write_bytes(b"\0" * 64)
+    (folder / "huge.csv").write_text("alpha,phi,D0,D0_err\n0.8,0.1,1e300,0.01\n0.7,0.1,1e300,1\n")
+    return folder
+
+
+@pytest.mark.parametrize(
+    "csv, extra, text",
+    [
+        ("ok.csv", ["--fixed", "lam=2"], "--fixed lam is also --free"),  # was a start value
+        ("header.csv", [], "has no data rows"),  # said "left after --where"
+        ("nul.csv", [], "it holds NUL bytes, so it is not a text CSV"),
+        ("huge.csv", ["--json", "--starts", "1"], "chi2 is not finite"),  # "converged: yes"
+        ("ok.csv", ["--seed", "1" * 23], "the seed must be in [0, 2^32)"),  # 'C long'
+    ],
+)
+def test_cli_fit_refuses_in_one_line(tables, capsys, csv, extra, text):
+    one_line(capsys, ["fit", str(tables / csv), "--target", "D0", "--free", "lam", *extra], text)
+
+
+@pytest.mark.parametrize(
+    "extra, text",
+    [
+        (["--sonine", "2", "--P", "0", "--P0", "0"], "P must be an integer >= 1"),  # ran P = 2
+        (["--P", "3"], "--P and --P0 are the orders of --sonine K"),  # was ignored
+    ],
+)
+def test_sonine_orders_are_taken_as_given(capsys, extra, text):
+    one_line(capsys, ["coefficients", "--alpha", "0.8", *extra], text)
+
+
+# 1.9, 1.13: report and figures read broken CSVs in one line naming the file
+
+
+def _edit_csv(path, edit):
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    rows = edit(rows)
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _drop(column):
+    return lambda rows: [{k: v for k, v in r.items() if k != column} for r in rows]
+
+
+def _set(column, value):
+    return lambda rows: [{**r, column: value} for r in rows]
+
+
+@pytest.mark.parametrize(
+    "edit, text, kept",
+    [
+        (_drop("theory_ratio"), "a row has no 'theory_ratio' (a dropped column or an empty", 0),
+        (_drop("method"), "a row has no 'method'", 0),
+        (_set("ratio", ""), "a row has no 'ratio'", 0),
+        (_set("theory_ratio", "0"), "a theory value (theory_ratio, theory_D0) is 0", 0),
+        (_set("collisions", "1e400"), "cannot convert float infinity to integer", 1),
+        (_set("alpha", "x" * 200000), "line 2: field larger than field limit", 1),
+        (b"label,method\n\xff\xfe\x00binary", "is not a UTF-8 text CSV", 1),
+    ],
+)
+def test_report_reads_broken_csvs_in_one_line(tmp_path, edit, text, kept):
+    """KeyError, ZeroDivisionError, OverflowError and _csv.Error escaped; figures kept rows
+    read the same CSV (its csv.Error escaped too)."""
+    from jaxgran import figures
+    from jaxgran.report import validation_markdown
+
+    path = tmp_path / "fig.simcaseI.csv"
+    path.write_bytes(open("figures/fig.simcaseI.csv", "rb").read())
+    if isinstance(edit, bytes):
+        path.write_bytes(edit)
+    else:
+        _edit_csv(path, edit)
+    with pytest.raises(ValueError) as err:
+        validation_markdown(str(tmp_path))
+    assert text in str(err.value) and str(path) in str(err.value), str(err.value)
+    if kept:
+        with pytest.raises(ValueError) as err:
+            figures._kept_rows(str(tmp_path), "fig.simcaseI", ("DSMC",))
+        assert text in str(err.value) and str(path) in str(err.value), str(err.value)
+
+
+def test_a_byte_order_mark_is_read(tmp_path):
+    """A BOM gave "could not convert string to float: 'fig.simcaseI'"."""
+    from jaxgran.report import validation_markdown
+
+    text = open("figures/fig.simcaseI.csv", encoding="utf-8").read()
+    (tmp_path / "fig.simcaseI.csv").write_text("\ufeff" + text, encoding="utf-8")
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    (plain / "fig.simcaseI.csv").write_text(text, encoding="utf-8")
+    assert validation_markdown(str(tmp_path)) == validation_markdown(str(plain))
