@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 
@@ -11,17 +12,24 @@ import tempfile
 def atomic(path, mode="w", **open_kw):
     """Open a temporary file beside ``path`` for writing; on success flush it to disk and
     ``os.replace`` it onto ``path`` (atomic on POSIX), on any exception delete it. A write
-    that fails or is killed half-way leaves the previous ``path`` as it was."""
+    that fails or is killed half-way leaves the previous ``path`` as it was. The temporary
+    name is short (``.jg`` + 8 random characters + ``.tmp``), so any name the folder allows for
+    ``path`` works; errors name ``path``, not the temporary file."""
     path = os.fspath(path)
     folder = os.path.dirname(path) or "."
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
+    if os.path.isdir(path):
+        raise IsADirectoryError(errno.EISDIR, "is a directory, not a file", path)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".jg", suffix=".tmp")
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; an ordinary file is wanted
         with os.fdopen(fd, mode, **open_kw) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as err:  # named for the file asked for
+            raise OSError(err.errno, err.strerror, path) from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -49,3 +57,13 @@ def check_writable(path, what):
         raise ValueError(f"{what}: the folder {folder!r} is not writable")
     if os.path.exists(path) and not os.access(path, os.W_OK):
         raise ValueError(f"{what}: {path!r} is not writable")
+    name = os.path.basename(path)
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if len(os.fsencode(name)) > limit:
+        raise ValueError(
+            f"{what}: the file name is {len(os.fsencode(name))} bytes, more than the "
+            f"{limit} its folder allows"
+        )

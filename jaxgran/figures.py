@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._io import atomic
+from ._io import atomic, check_writable
 from .params import FIELDS, Params
 from .phase import phase_diagram, plot_phase_diagram
 from .report import csv_rows, read_row
@@ -308,6 +308,10 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False
     unknown = [lab for lab in labels if lab not in registry]
     if unknown:
         raise ValueError(f"unknown figure label(s) {unknown}; choose from {list(registry)}")
+    if out is not None and os.path.isdir(out):  # before any figure is computed
+        for label in labels:
+            for suffix in (".png", ".csv"):
+                check_writable(os.path.join(out, label + suffix), "--out")
     t0 = time.perf_counter()
     for k, label in enumerate(labels):
         t = time.perf_counter()

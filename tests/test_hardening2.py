@@ -366,3 +366,43 @@ def test_a_byte_order_mark_is_read(tmp_path):
     plain.mkdir()
     (plain / "fig.simcaseI.csv").write_text(text, encoding="utf-8")
     assert validation_markdown(str(tmp_path)) == validation_markdown(str(plain))
+
+
+# 1.12, 1.13: output names
+
+
+def test_a_long_legal_name_is_written(tmp_path):
+    """The temporary name added ~14 characters: a 245-character name failed, after the run."""
+    from jaxgran._io import atomic, check_writable
+
+    path = tmp_path / ("x" * 250 + ".npz")
+    check_writable(path, "--checkpoint")
+    with atomic(path, "w") as fh:
+        fh.write("ok")
+    assert path.read_text() == "ok" and [p.name for p in tmp_path.iterdir()] == [path.name]
+
+
+@pytest.mark.parametrize("command", [["dsmc", "--alpha", "0.8"], ["md", "--alpha", "0.8",
+                                     "--density", "0.1"]])  # fmt: skip
+def test_a_name_too_long_is_refused_before_the_run(tmp_path, capsys, command):
+    path = str(tmp_path / ("x" * 256))
+    one_line(capsys, [*command, "--checkpoint", path], "the file name is 256 bytes, more than")
+    grid = ["--alpha", "0.9", "--size-ratio", "1:2:3", "--mass-ratio", "1:2:3"]
+    one_line(capsys, ["phase-diagram", *grid, "--out", path[:-10]], "more than the 255")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_folder_in_the_way_is_named(tmp_path):
+    """A directory where fig2.png should go: the error named the temporary file, after the
+    computing; now the final name, before any figure."""
+    from jaxgran import figures
+
+    (tmp_path / "fig2.png").mkdir()
+    with pytest.raises(ValueError, match=r"fig2\.png' is a directory"):
+        figures.make_figures(["fig1", "fig2"], out=str(tmp_path), progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig2.png"]
+    from jaxgran._io import atomic
+
+    with pytest.raises(IsADirectoryError) as err, atomic(tmp_path / "fig2.png") as fh:
+        fh.write("x")
+    assert err.value.filename == str(tmp_path / "fig2.png")

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._io import check_writable
 from . import checkpoint as ckpt
 
 # XLA's CPU backend hands some reductions to YNNPACK, whose per-call set-up outweighs the work of
@@ -211,6 +212,8 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
                 f"got {max_lag!r}"
             )
         longest = max(int(round(max_lag * ticks_per_tau)), 2)
+    if checkpoint is not None:  # before the run, not at its first chunk
+        check_writable(checkpoint, "checkpoint")
     saved = None if resume is None else ckpt.load(resume, name)
     if saved is not None and lags is None:  # the grid was made for the saved collision_times
         try:
