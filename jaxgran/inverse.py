@@ -327,7 +327,8 @@ def _near_misses(columns):
 
 def _same_lengths(columns, names):
     """Refuse data whose used columns differ in length (naming the two)."""
-    lengths = {n: len(np.atleast_1d(columns[n])) for n in names if n in columns}
+    shape = lambda x: x.shape if hasattr(x, "shape") else np.shape(x)  # noqa: E731 (tracers)
+    lengths = {n: (shape(columns[n]) or (1,))[0] for n in names if n in columns}
     if len(set(lengths.values())) > 1:
         first = next(iter(lengths))
         other = next(n for n in lengths if lengths[n] != lengths[first])

@@ -116,23 +116,33 @@ def test_no_overlap_and_conservation_over_1e5_events(alpha, n_sigma2):
 
 
 def test_elastic_pressure_and_collision_frequency_are_enskog():
-    # identical tracers: the pure elastic hard-disk fluid at n σ² = 0.2
+    """Identical tracers: the pure elastic hard-disk fluid, of N + N0 = 2000 disks at a gas
+    density nσ² = 0.4 (issue 30). p* is measured over all disks, so it is compared with
+    Eq. 1.16 at their area fraction φ_tot = φ (N + N0)/N; at the gas's φ the gap was 0.9%.
+    Measured: p* 2.17226 against 2.17277 (-0.02%; 2.15218 at the gas's φ, +0.93%)."""
     res, _, _ = md.run(
-        at(0.2, alpha=1.0),
-        particles=400,
-        tracers=4,
-        replicas=4,
-        collision_times=60,
-        equilibration=10,
-        key=2,
+        at(0.4, alpha=1.0),
+        particles=1980,
+        tracers=20,
+        replicas=16,
+        collision_times=20,
+        equilibration=5,
+        key=1,
     )
     r = res[0]
-    phi = jg.solid_fraction(0.2)
-    p_theory = 1 + 2 * phi * float(jg.chi(phi))  # Eq. 1.16 at α = 1, Δ* = 0
+    phi = jg.solid_fraction(0.4)
+    phi_total = phi * 2000 / 1980
+    assert r["n_sigma2"] == 0.4 and r["n_sigma2_total"] == pytest.approx(0.4 * 2000 / 1980)
+    np.testing.assert_allclose(r["phi_total"], phi_total, rtol=1e-12)
+    p_theory = 1 + 2 * phi_total * float(jg.chi(phi_total))  # Eq. 1.16 at α = 1, Δ* = 0
     np.testing.assert_allclose(r["theory_p_star"], p_theory, rtol=1e-12)
-    assert abs(r["p_star"] / p_theory - 1) < 0.02
-    assert abs(r["collision_frequency"] / r["enskog_frequency"] - 1) < 0.03
+    np.testing.assert_allclose(r["theory_p_star_gas"], 1 + 2 * phi * float(jg.chi(phi)), rtol=1e-12)
+    assert abs(r["p_star"] / p_theory - 1) < 0.002
+    assert abs(r["collision_frequency"] / r["enskog_frequency"] - 1) < 0.01
     assert r["delta_star"] == 0.0 and r["collisions_tt"] >= 0
+    np.testing.assert_allclose(
+        r["theory_D0_total"], jg.D0(jg.Params(alpha=1.0, phi=phi_total)), rtol=1e-12
+    )
 
 
 def test_low_density_delta_star_is_eq_1_17():

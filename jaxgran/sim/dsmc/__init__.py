@@ -82,6 +82,10 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         collisions_tg=tg,
         collision_frequency=2.0 * gg / (config.particles * float(np.sum(s.time))),
         violations=int(np.sum(s.tally.violations)),
+        # the DSMC's tracers take no room: gas pairs are drawn among the gas alone, with the
+        # gas's χ, so the density every measurement sees is the gas's (unlike the MD's)
+        n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
+        n_sigma2_total=float(np.ravel(s.model.n_sigma2)[0]),
         **_distributions(s),
     )
 

@@ -82,6 +82,15 @@ __all__ = ["Config", "Model", "State", "advance", "cloud_profiles", "from_positi
 SQRT_2PI = math.sqrt(2.0 * math.pi)
 
 
+def total_solid_fraction(phi, size_ratio, config: Config):
+    """φ_tot = φ (N + N0 ω²)/N: the area fraction of all disks, gas and tracers (the box is
+    sized by the gas alone, L = √(N/n)). The density the measurements see: every disk, of
+    whatever α0, λ or μ, excludes area, so the contact values χ of Eq. 4.11 are those of φ_tot
+    (exactly so for ω = 1; for ω ≠ 1 at first order in N0/N). ``docs/simulations.md``."""
+    N, N0 = config.particles, config.tracers
+    return phi * (N + N0 * size_ratio**2) / N
+
+
 def advance(s: State, config: Config, n_samples, engine="jax") -> State:
     """Run ``n_samples`` sampling intervals of states with any leading batch axes, then
     synchronise the clocks: ``engine="jax"`` traceable (:func:`.jax_engine.advance`),
@@ -158,6 +167,8 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     common = common_observables(s, config, s.model.dt_sample, fit_from)
     T, n = common["T"], float(np.ravel(s.model.n_sigma2)[0])
     mu = float(np.ravel(s.model.mass_ratio)[0])
+    w = float(np.ravel(s.model.contact[..., 2])[0])  # ω
+    phi_total = total_solid_fraction(float(gas.solid_fraction(n)), w, config)
     lag_times = np.asarray(config.lags) * float(np.ravel(s.model.dt_sample)[0])
     gk, gk_err, vacf_lags, vacf, gk_t = green_kubo(
         lag_times, s.vacf, config, config.tracers, v2=2 * common["gamma0"] * T / mu, T=T,
@@ -176,7 +187,12 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         crossings=int(np.sum(ta.crossings)),
         stale_events=int(np.sum(ta.stale)),
         collision_frequency=2.0 * gg / (config.particles * t_total),
-        enskog_frequency=SQRT_2PI * float(gas.chi(gas.solid_fraction(n))) * n * math.sqrt(2 * T),
+        # gas–gas collisions per gas particle: partners at the gas density n, their contact
+        # value χ at the packing of all disks (Eq. 4.11 at φ_tot)
+        enskog_frequency=SQRT_2PI * float(gas.chi(phi_total)) * n * math.sqrt(2 * T),
+        n_sigma2=n,
+        n_sigma2_total=n * config.total / config.particles,
+        phi_total=phi_total,
         p_star=1.0 + float(np.sum(ta.virial)) / (2.0 * t_total * config.total * Tmix),
         D0_green_kubo=gk,
         D0_green_kubo_err=gk_err,
@@ -215,8 +231,11 @@ def run(
     (one compiled lockstep loop, split over the local devices; the default on an
     accelerator); both process the same events.
     Returns ``(results, state, config)``: one dict per point of
-    :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4), ``theory_p_star`` (Eq. 1.16),
-    ``theory_delta_star`` (Eq. 1.17) and the timing (:func:`jaxgran.sim.driver.results`).
+    :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4, the tracer limit at the gas
+    density), ``theory_D0_total`` (the same at the area fraction φ_tot of all disks,
+    :func:`total_solid_fraction`), ``theory_p_star`` (Eq. 1.16 at φ_tot, the packing the
+    measured p* sees; ``theory_p_star_gas`` at the gas's φ), ``theory_delta_star``
+    (Eq. 1.17) and the timing (:func:`jaxgran.sim.driver.results`).
     ``checkpoint``/``resume`` as in
     :func:`jaxgran.dsmc.run` (identical results); ``max_lag`` the longest MSD lag in mean free
     times (default a quarter of the run). Raises ``RuntimeError`` if a cell
@@ -250,11 +269,19 @@ def run(
             f"interval(s) past max_events={config.max_events}"
         )
 
+    from ...transport import D0
+
     def theory(pi):
         ds = gas.delta_star(pi.alpha)
+        phi_total = total_solid_fraction(pi.phi, pi.size_ratio, config)
         return dict(
-            theory_p_star=float(gas.pressure(pi.alpha, ds, pi.phi)),  # Eq. 1.16
+            # p* over all disks (measure) against Eq. 1.16 at their packing; and at the gas's
+            theory_p_star=float(gas.pressure(pi.alpha, ds, phi_total)),
+            theory_p_star_gas=float(gas.pressure(pi.alpha, ds, pi.phi)),
             theory_delta_star=float(ds),  # Eq. 1.17
+            # theory_D0 (results) is the tracer limit at the gas density, as in the paper's
+            # figures; a tracer that is mechanically a gas particle sees all disks
+            theory_D0_total=float(D0(pi.replace(phi=phi_total))),  # Eq. 4.4
         )
 
     out = results(state, points, n_points, lambda si: measure(si, config), timing, engine, theory)
