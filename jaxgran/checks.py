@@ -15,6 +15,12 @@ Trusted range: the size and mass ratios lie in [1e-6, 1e6] and λ in [0, 1e6]. O
 range every coefficient is finite and ζ0* at the computed γ0 vanishes to rounding (tested at
 the corners); beyond it the γ0 root and the D_T*, Λ poles are no longer resolved in float64.
 
+χ's range: Henderson's χ (Eq. 4.11) gives the elastic p* = 1 + 2φχ within 0.1% of the hard-disk
+virial series (B2–B10 of Clisby and McCoy, J. Stat. Phys. 122, 15 (2006), Table 1) for
+nσ² ≤ 0.45 (φ ≤ :data:`PHI_CHI` = 0.3534); beyond it the gap grows (+0.13% at nσ² = 0.5,
++0.33% at 0.6, series with a geometric tail). A concrete φ beyond it warns once
+(:class:`TrustedRangeWarning`); φ up to close packing stays allowed.
+
 Precision: the theory is meant for float64 (``jax.config.update("jax_enable_x64", True)``).
 In float32 it runs without NaN to a relative accuracy of ~1e-4; the first checked call made
 with x64 disabled warns once (``UserWarning``).
@@ -38,10 +44,21 @@ import numpy as np
 
 from .params import Params
 
-__all__ = ["PHI_MAX", "RATIO_MAX", "check", "check_params", "checked", "require"]
+__all__ = ["PHI_CHI", "PHI_MAX", "RATIO_MAX", "TrustedRangeWarning", "check", "check_params",
+           "checked", "require"]  # fmt: skip
 
 PHI_MAX = math.pi / (2.0 * math.sqrt(3.0))
 """Solid fraction of the hexagonal close packing of disks, the upper bound of φ in 2-D."""
+
+N_SIGMA2_CHI = 0.45
+PHI_CHI = math.pi * N_SIGMA2_CHI / 4.0  # Eq. (1.14)
+"""Largest φ at which Henderson's χ (Eq. 4.11) is trusted: the elastic p* = 1 + 2φχ within
+0.1% of the Clisby–McCoy virial series (see the module docstring; ``tests/test_hardening2.py``
+holds the series). Beyond it a concrete φ warns once."""
+
+
+class TrustedRangeWarning(UserWarning):
+    """A parameter beyond the range where an approximation of the theory is trusted."""
 
 
 # Each domain is (predicate(x, xp), text); xp is numpy for concrete values (so that a check
@@ -121,11 +138,36 @@ def check_params(p: Params) -> Params:
                 f"np.array({list(v)!r})"[:200]
             )
     # an unset alpha0 takes the checked alpha: a bad alpha is reported as alpha
-    return p.replace(**{f: check(f, v) for f, v in values.items() if v is not None}).resolved()
+    p = p.replace(**{f: check(f, v) for f, v in values.items() if v is not None}).resolved()
+    _warn_chi(p.phi)
+    return p
 
 
 _inside = contextvars.ContextVar("jaxgran_checked", default=False)
 _warned_float32 = []
+_warned_chi = []
+
+
+def chi_range_message(phi):
+    """The one line said when φ = ``phi`` lies beyond :data:`PHI_CHI`."""
+    return (
+        f"phi = {phi:.4g} (n sigma^2 = {4 * phi / math.pi:.4g}) is beyond chi's trusted range "
+        f"n sigma^2 <= {N_SIGMA2_CHI:g}: Henderson's chi (Eq. 4.11) puts p* more than 0.1% "
+        "above the Clisby-McCoy virial series there (+0.13% at 0.5, +0.33% at 0.6)"
+    )
+
+
+def _warn_chi(phi):
+    """Warn once per process if a concrete ``phi`` exceeds :data:`PHI_CHI`."""
+    if _warned_chi or _is_traced(phi):
+        return
+    arr = np.asarray(phi)
+    if not np.issubdtype(arr.dtype, np.number) or arr.size == 0:
+        return
+    worst = float(np.max(arr))
+    if worst > PHI_CHI:
+        _warned_chi.append(True)
+        warnings.warn(chi_range_message(worst), TrustedRangeWarning, stacklevel=4)
 
 
 def _warn_float32():
@@ -156,6 +198,8 @@ def checked(fn):
                     bound.arguments[name] = check_params(value)
                 elif name in DOMAINS and value is not None:
                     bound.arguments[name] = check(name, value)
+                    if name == "phi":
+                        _warn_chi(value)
             return fn(*bound.args, **bound.kwargs)
         finally:
             _inside.reset(token)

@@ -46,7 +46,21 @@ def _params(args, **fixed):
     """The Params of the command-line options; ``fixed`` overrides (e.g. swept ratios)."""
     from .params import FIELDS, Params
 
-    return Params(**{**{f: getattr(args, f) for f in FIELDS}, **fixed}).resolved()
+    p = Params(**{**{f: getattr(args, f) for f in FIELDS}, **fixed}).resolved()
+    _chi_warning(p.phi)
+    return p
+
+
+def _chi_warning(phi):
+    """One line on stderr if φ lies beyond χ's trusted range (the library's warning, which
+    would print its source line too, silenced in the CLI)."""
+    import warnings
+
+    from .checks import PHI_CHI, TrustedRangeWarning, chi_range_message
+
+    warnings.simplefilter("ignore", TrustedRangeWarning)
+    if isinstance(phi, (int, float)) and phi > PHI_CHI:
+        sys.stderr.write(f"jaxgran: warning: {chi_range_message(phi)}\n")
 
 
 def _coefficients(args):
@@ -266,6 +280,7 @@ def _simulate(args, module, label, **options):
     if args.checkpoint is not None:
         check_writable(args.checkpoint, "--checkpoint")
     p = _params(args).replace(phi=phi)
+    _chi_warning(float(phi))
     results, _, _ = module.run(
         p,
         key=args.seed,

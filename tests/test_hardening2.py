@@ -406,3 +406,62 @@ def test_a_folder_in_the_way_is_named(tmp_path):
     with pytest.raises(IsADirectoryError) as err, atomic(tmp_path / "fig2.png") as fh:
         fh.write("x")
     assert err.value.filename == str(tmp_path / "fig2.png")
+
+
+# item 3: χ's trusted range against the hard-disk virial series
+
+# B_k/B_2^(k-1) of hard disks, k = 2 … 10: N. Clisby and B. M. McCoy, J. Stat. Phys. 122, 15
+# (2006), Table 1, d = 2 (B3, B4 exact: 4/3 - √3/π, 2 - 9√3/(2π) + 10/π²)
+VIRIAL = [1.0, 4 / 3 - 3**0.5 / np.pi, 2 - 9 * 3**0.5 / (2 * np.pi) + 10 / np.pi**2,
+          0.33355604, 0.1988425, 0.1148728, 0.0649930, 0.0362193, 0.0199537]  # fmt: skip
+
+
+def virial_p_star(phi, tail=False):
+    """Z = p/(nT) = 1 + Σ_k (B_k/B_2^(k-1)) (B_2 n)^(k-1), B_2 n = 2φ in 2-D; the truncated
+    series is a lower bound (every known term is positive); ``tail``: plus the geometric tail
+    of the last ratio B10/B9, the series' best estimate."""
+    x = 2 * np.asarray(phi)
+    z = 1 + sum(b * x ** (k + 1) for k, b in enumerate(VIRIAL))
+    if tail:
+        r = VIRIAL[-1] / VIRIAL[-2] * x
+        z = z + VIRIAL[-1] * x**9 * r / (1 - r)
+    return z
+
+
+def test_chis_trusted_range_is_where_it_meets_the_virial_series(monkeypatch):
+    """Henderson's χ (Eq. 4.11): p* = 1 + 2φχ within 0.1% of the series up to nσ² = 0.45
+    (against the truncated series, whose sum only grows with more terms), beyond 0.1% at 0.5
+    (+0.13%) and 0.6 (+0.33%) against its best estimate."""
+    from jaxgran import checks
+    from jaxgran.checks import N_SIGMA2_CHI, PHI_CHI
+
+    monkeypatch.setattr(checks, "_warned_chi", [True])  # warned already: silent here
+
+    inside = np.linspace(0.0, PHI_CHI, 40)
+    henderson = 1 + 2 * inside * np.asarray(jg.chi(inside))
+    assert np.all(henderson / virial_p_star(inside) - 1 < 1e-3)
+    assert np.all(henderson / virial_p_star(inside, tail=True) - 1 > -1e-3)
+    beyond = jg.solid_fraction(np.array([0.5, 0.6]))
+    gap = (1 + 2 * beyond * np.asarray(jg.chi(beyond))) / virial_p_star(beyond, tail=True) - 1
+    np.testing.assert_allclose(gap, [0.00127, 0.00325], atol=1e-5)
+    assert N_SIGMA2_CHI == pytest.approx(4 * PHI_CHI / np.pi)
+
+
+@pytest.mark.parametrize("n_sigma2, warns", [(0.3, False), (0.45, False), (0.4501, True),
+                                             (0.6, True)])  # fmt: skip
+def test_the_chi_warning_fires_beyond_the_range_only(monkeypatch, capsys, n_sigma2, warns):
+    import warnings
+
+    from jaxgran import checks
+
+    phi = jg.solid_fraction(n_sigma2)
+    monkeypatch.setattr(checks, "_warned_chi", [])
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        jg.D0(jg.Params(alpha=0.8, phi=phi))
+        jg.gamma0(jg.Params(alpha=0.7, phi=phi))  # once, not per call
+    chi_warnings = [w for w in seen if issubclass(w.category, checks.TrustedRangeWarning)]
+    assert len(chi_warnings) == warns
+    assert cli.main(["coefficients", "--alpha", "0.8", "--phi", repr(float(phi))]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == (["jaxgran: warning: " + checks.chi_range_message(float(phi))] if warns else [])
