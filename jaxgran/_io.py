@@ -14,8 +14,11 @@ def atomic(path, mode="w", **open_kw):
     ``os.replace`` it onto ``path`` (atomic on POSIX), on any exception delete it. A write
     that fails or is killed half-way leaves the previous ``path`` as it was. The temporary
     name is short (``.jg`` + 8 random characters + ``.tmp``), so any name the folder allows for
-    ``path`` works; errors name ``path``, not the temporary file."""
+    ``path`` works; errors name ``path``, not the temporary file. A ``path`` that is a
+    symbolic link is written through: its target is replaced, the link stays."""
     path = os.fspath(path)
+    if os.path.islink(path):  # write through a link (its target is the file meant), keep it
+        path = os.path.realpath(path)
     folder = os.path.dirname(path) or "."
     if os.path.isdir(path):
         raise IsADirectoryError(errno.EISDIR, "is a directory, not a file", path)

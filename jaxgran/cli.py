@@ -56,10 +56,10 @@ def _chi_warning(phi):
     would print its source line too, silenced in the CLI)."""
     import warnings
 
-    from .checks import PHI_CHI, TrustedRangeWarning, chi_range_message
+    from .checks import PHI_CHI, PHI_MAX, TrustedRangeWarning, chi_range_message
 
     warnings.simplefilter("ignore", TrustedRangeWarning)
-    if isinstance(phi, (int, float)) and phi > PHI_CHI:
+    if isinstance(phi, (int, float)) and PHI_CHI < phi < PHI_MAX:  # beyond: the domain error
         sys.stderr.write(f"jaxgran: warning: {chi_range_message(phi)}\n")
 
 

@@ -321,7 +321,10 @@ def test_float32_warns_once():
 
 _TOKENS = st.one_of(
     st.sampled_from(["--alpha", "--alpha0", "--size-ratio", "--mass-ratio", "--phi", "--lam",
-                     "--gstar", "--json", "--seed", "--out", "--density", "--only", "fig1"]),
+                     "--gstar", "--json", "--seed", "--out", "--density", "--only", "fig1",
+                     # issue 30: abbreviations, Sonine orders, fit's options, resumes
+                     "--part", "--collision-t", "--alp", "--sonine", "--P", "--P0", "--fixed",
+                     "--free", "--target", "lam", "D0", "lam=2", "--resume", "--checkpoint"]),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.text(alphabet="-0123456789.:einfa", max_size=8),
 )  # fmt: skip

@@ -465,3 +465,17 @@ def test_the_chi_warning_fires_beyond_the_range_only(monkeypatch, capsys, n_sigm
     assert cli.main(["coefficients", "--alpha", "0.8", "--phi", repr(float(phi))]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert err == (["jaxgran: warning: " + checks.chi_range_message(float(phi))] if warns else [])
+
+
+def test_a_symlinked_output_is_written_through(tmp_path):
+    """--checkpoint through a symlink replaced the link by a file; now the target is written."""
+    from jaxgran._io import atomic
+
+    target = tmp_path / "store" / "run.npz"
+    target.parent.mkdir()
+    target.write_text("old")
+    link = tmp_path / "run.npz"
+    link.symlink_to(target)
+    with atomic(link) as fh:
+        fh.write("new")
+    assert link.is_symlink() and target.read_text() == "new"
