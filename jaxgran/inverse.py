@@ -237,6 +237,17 @@ def fit(
         )
     y = require(y, lambda x, xp: xp.isfinite(x), "the target values must be finite")
     err = require(err, lambda x, xp: (x > 0) & xp.isfinite(x), "the errors must be finite and > 0")
+    if not isinstance(y, jax.core.Tracer) and not isinstance(err, jax.core.Tracer):
+        # a model right to rounding (eps |y|) still leaves residuals eps |y|/err: past
+        # |y|/err = 1/(eps √max) no χ² is finite, so refuse before compiling anything
+        ratio = np.max(np.abs(np.asarray(y)) / np.asarray(err))
+        if ratio > np.sqrt(np.finfo(float).max) / np.finfo(float).eps:  # 6e169
+            k = int(np.argmax(np.max(np.abs(np.asarray(y)) / np.asarray(err), axis=0)))
+            raise ValueError(
+                f"chi2 is not finite for these data: |{targets[k]}|/{targets[k]}_err reaches "
+                f"{ratio:.3g}, beyond the 6e169 where even a model exact to rounding "
+                "overflows float64; check the targets and their errors"
+            )
 
     fixed = dataclasses.asdict(base) if isinstance(base, Params) else dict(base or {})
     fixed.pop("d", None)

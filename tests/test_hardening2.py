@@ -241,7 +241,7 @@ DATA = dict(alpha=[0.8, 0.7], phi=[0.1, 0.1], D0=[0.30, 0.35], D0_err=[0.01, 0.0
     [
         (dict(D0=[0.3 + 1j, 0.35]), {}, "column 'D0' is complex"),  # was a ComplexWarning
         (dict(D0_err=[0.01]), {}, "columns differ in length: 'D0' has 2 rows, 'D0_err' has 1"),
-        (dict(D0=[1e300, 1e300]), {}, "chi2 is not finite at the best fit"),  # "converged"
+        (dict(D0=[1e300, 1e300]), {}, "chi2 is not finite for these data: |D0|/D0_err"),
         (dict(D0_err=[1e-300, 1e-300]), {}, "chi2 is not finite"),  # was a CpuCallback trace
         (dict(ALPHA=[0.8, 0.7]), {}, "a column 'ALPHA', which is not the field 'alpha'"),
         ({" alpha": [0.8, 0.7]}, {}, "a column ' alpha', which is not the field 'alpha'"),
