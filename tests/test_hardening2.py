@@ -1,11 +1,14 @@
 """Hardening, round 2 (issue 30): crafted checkpoints, headers against the saved state,
 abbreviated options, fit and report inputs, output names, one-line messages."""
 
+import functools
 import json
 
 import jax
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import jaxgran as jg
 from jaxgran import cli, dsmc, md
@@ -479,3 +482,48 @@ def test_a_symlinked_output_is_written_through(tmp_path):
     with atomic(link) as fh:
         fh.write("new")
     assert link.is_symlink() and target.read_text() == "new"
+
+
+# the fuzz: any header a file can hold is read, or refused with a ValueError
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner,
+                                                                  max_size=3),
+    max_leaves=6,
+)  # fmt: skip
+_HEADER_KEYS = ["format", "simulator", "done", "leaves", "params", "options", "params.alpha",
+                "params.phi", "options.lags", "options.particles", "options.collision_times",
+                "options.kick", "options.engine", "options.key"]  # fmt: skip
+
+
+@functools.cache
+def _parser():
+    return cli.build_parser()
+
+
+@settings(max_examples=30, derandomize=True, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(where=st.sampled_from(_HEADER_KEYS), value=_JSON)
+def test_fuzz_checkpoint_headers(finished, tmp_path, where, value):
+    """A header field replaced by any JSON value: loading it and filling a resume's options
+    from it either work or raise ValueError (never KeyError, TypeError, …)."""
+    group, _, name = where.partition(".")
+
+    def edit(h):
+        h = json.loads(json.dumps(h))
+        if name:
+            if isinstance(h.get(group), dict):
+                h[group][name] = value
+        else:
+            h[group] = value
+        return h
+
+    path = crafted(finished["dsmc"][0], tmp_path / "fuzz.npz", edit)
+    args = _parser().parse_args(["dsmc", "--resume", str(path)])
+    args.explicit = {"resume"}
+    try:
+        load_checkpoint(path, "dsmc")
+        cli._from_checkpoint(args, "dsmc")
+    except ValueError:
+        pass
