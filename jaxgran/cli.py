@@ -389,7 +389,7 @@ def _fit(args):
         print(f"  {n:<12}{out['values'][n]:>+20.10g}  ± {error}")
     chi2_dof = "undefined" if out["chi2_dof"] is None else f"{out['chi2_dof']:.4g}"
     print(
-        f"  chi2 = {result.chi2:.6g}, dof = {out['dof']}, chi2/dof = {chi2_dof}, "
+        f"  chi2 = {float(result.chi2):.6g}, dof = {out['dof']}, chi2/dof = {chi2_dof}, "
         f"converged: {'yes' if out['converged'] else 'NO'}"
     )
     for flag in out["flags"]:
