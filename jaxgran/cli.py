@@ -51,16 +51,32 @@ def _params(args, **fixed):
     return p
 
 
+_NOTES = []  # warnings for stderr once the command has succeeded
+
+
 def _chi_warning(phi):
-    """One line on stderr if φ lies beyond χ's trusted range (the library's warning, which
-    would print its source line too, silenced in the CLI)."""
+    """Note one line for stderr if φ lies beyond χ's trusted range (the library's warning,
+    which would print its source line too, silenced in the CLI)."""
     import warnings
 
     from .checks import PHI_CHI, PHI_MAX, TrustedRangeWarning, chi_range_message
 
     warnings.simplefilter("ignore", TrustedRangeWarning)
     if isinstance(phi, (int, float)) and PHI_CHI < phi < PHI_MAX:  # beyond: the domain error
-        sys.stderr.write(f"jaxgran: warning: {chi_range_message(phi)}\n")
+        _NOTES.append(f"jaxgran: warning: {chi_range_message(phi)}")
+
+
+def _noted(command):
+    """``command(args)``, then its notes on stderr, one line each, once, and only if it
+    succeeded (an expected failure stays one line)."""
+
+    def run(args):
+        _NOTES.clear()
+        command(args)
+        for note in dict.fromkeys(_NOTES):
+            sys.stderr.write(note + "\n")
+
+    return run
 
 
 def _coefficients(args):
@@ -468,7 +484,7 @@ def build_parser():
     )
     coef.add_argument("--P", type=int, help="gas Sonine order with --sonine (default K)")
     coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")
-    coef.set_defaults(run=_coefficients)
+    coef.set_defaults(run=_noted(_coefficients))
 
     from .figures import DSMC_FIGURES, FIGURES, MD_FIGURES, MD_LONG_FIGURES
 
@@ -506,7 +522,7 @@ def build_parser():
     pd.add_argument(
         "--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv"
     )
-    pd.set_defaults(run=_phase_diagram)
+    pd.set_defaults(run=_noted(_phase_diagram))
 
     ds = sub.add_parser("dsmc", help="DSMC of the Δ-model: tracer diffusion from the MSD")
     _add_simulation(ds, tracers=400)
@@ -520,7 +536,7 @@ def build_parser():
         "--kick", action="store_true", help="the tracer also kicks its partners (needs --tracers 1)"
     )
     _add_engine(ds, "step loop", "the same step, different random numbers")
-    ds.set_defaults(run=_dsmc)
+    ds.set_defaults(run=_noted(_dsmc))
 
     mdp = sub.add_parser("md", help="event-driven MD of Δ-model hard disks: MSD, D0, pressure")
     _add_simulation(mdp, tracers=4, density_required=True)
@@ -531,7 +547,7 @@ def build_parser():
         help="MSD and temperature samples per mean free time (default 10)",
     )
     _add_engine(mdp, "event loop", "both process the same events")
-    mdp.set_defaults(run=_md)
+    mdp.set_defaults(run=_noted(_md))
 
     from .params import FIELDS
     from .theory import KEYS
