@@ -14,7 +14,12 @@ from ._io import check_writable
 
 
 class _Parser(argparse.ArgumentParser):
-    """Errors as one line on stderr, exit status 2."""
+    """Errors as one line on stderr, exit status 2; no abbreviated options (``--part 300``
+    would be taken for --particles, but a resume knows only what was typed: see
+    :func:`_explicit`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **{"allow_abbrev": False, **kwargs})
 
     def error(self, message):
         sys.stderr.write(f"jaxgran: error: {message}\n")
@@ -41,12 +46,44 @@ def _params(args, **fixed):
     """The Params of the command-line options; ``fixed`` overrides (e.g. swept ratios)."""
     from .params import FIELDS, Params
 
-    return Params(**{**{f: getattr(args, f) for f in FIELDS}, **fixed}).resolved()
+    p = Params(**{**{f: getattr(args, f) for f in FIELDS}, **fixed}).resolved()
+    _chi_warning(p.phi)
+    return p
+
+
+_NOTES = []  # warnings for stderr once the command has succeeded
+
+
+def _chi_warning(phi):
+    """Note one line for stderr if φ lies beyond χ's trusted range (the library's warning,
+    which would print its source line too, silenced in the CLI)."""
+    import warnings
+
+    from .checks import PHI_CHI, PHI_MAX, TrustedRangeWarning, chi_range_message
+
+    warnings.simplefilter("ignore", TrustedRangeWarning)
+    if isinstance(phi, (int, float)) and PHI_CHI < phi < PHI_MAX:  # beyond: the domain error
+        _NOTES.append(f"jaxgran: warning: {chi_range_message(phi)}")
+
+
+def _noted(command):
+    """``command(args)``, then its notes on stderr, one line each, once, and only if it
+    succeeded (an expected failure stays one line)."""
+
+    def run(args):
+        _NOTES.clear()
+        command(args)
+        for note in dict.fromkeys(_NOTES):
+            sys.stderr.write(note + "\n")
+
+    return run
 
 
 def _coefficients(args):
     from .theory import DESCRIPTIONS, coefficients
 
+    if args.sonine is None and (args.P is not None or args.P0 is not None):
+        raise ValueError("--P and --P0 are the orders of --sonine K: give --sonine too")
     p = _params(args)
     values = {k: float(v) for k, v in coefficients(p).items()}
     _trusted(values)
@@ -79,7 +116,7 @@ def _sonine(p, args):
     from .sonine import solve
 
     K = args.sonine
-    s = solve(p, args.P or K, args.P0 or K, K)
+    s = solve(p, K if args.P is None else args.P, K if args.P0 is None else args.P0, K)
     values = dict(
         order=K, P=s.P, P0=s.P0, K=s.K, delta_star=float(s.delta_star),
         a=[float(x) for x in s.a], gamma0=float(s.gamma0), b=[float(x) for x in s.b],
@@ -261,6 +298,7 @@ def _simulate(args, module, label, **options):
     if args.checkpoint is not None:
         check_writable(args.checkpoint, "--checkpoint")
     p = _params(args).replace(phi=phi)
+    _chi_warning(float(phi))
     results, _, _ = module.run(
         p,
         key=args.seed,
@@ -326,6 +364,11 @@ def _fit(args):
         except ValueError:
             raise ValueError(f"--fixed {name}={value}: the value is not a number") from None
     data = read_table(args.data)
+    if data.empty:
+        raise ValueError(f"{args.data} has no data rows")
+    both = set(fixed) & set(args.free)
+    if both:
+        raise ValueError(f"--fixed {sorted(both)[0]} is also --free: a field is fixed or fitted")
     for column, value in args.where:
         if column not in data.columns:
             raise ValueError(f"--where {column}: {args.data} has no column {column!r}")
@@ -362,7 +405,7 @@ def _fit(args):
         "values": {n: float(result.values[n]) for n in result.names},
         "errors": {n: _json_number(result.errors[n]) for n in result.names},
         "covariance": [[_json_number(c) for c in row] for row in np.asarray(result.covariance)],
-        "chi2": float(result.chi2),
+        "chi2": _json_number(result.chi2),
         "dof": result.dof,
         "chi2_dof": _json_number(result.chi2_dof),
         "converged": bool(result.converged),
@@ -379,7 +422,7 @@ def _fit(args):
         print(f"  {n:<12}{out['values'][n]:>+20.10g}  ± {error}")
     chi2_dof = "undefined" if out["chi2_dof"] is None else f"{out['chi2_dof']:.4g}"
     print(
-        f"  chi2 = {out['chi2']:.6g}, dof = {out['dof']}, chi2/dof = {chi2_dof}, "
+        f"  chi2 = {float(result.chi2):.6g}, dof = {out['dof']}, chi2/dof = {chi2_dof}, "
         f"converged: {'yes' if out['converged'] else 'NO'}"
     )
     for flag in out["flags"]:
@@ -458,7 +501,7 @@ def build_parser():
     )
     coef.add_argument("--P", type=int, help="gas Sonine order with --sonine (default K)")
     coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")
-    coef.set_defaults(run=_coefficients)
+    coef.set_defaults(run=_noted(_coefficients))
 
     # the labels are checked by make_figures: listing them here would import matplotlib (and
     # half a second) into every command
@@ -495,7 +538,7 @@ def build_parser():
     pd.add_argument(
         "--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv"
     )
-    pd.set_defaults(run=_phase_diagram)
+    pd.set_defaults(run=_noted(_phase_diagram))
 
     ds = sub.add_parser("dsmc", help="DSMC of the Δ-model: tracer diffusion from the MSD")
     _add_simulation(ds, tracers=400)
@@ -509,7 +552,7 @@ def build_parser():
         "--kick", action="store_true", help="the tracer also kicks its partners (needs --tracers 1)"
     )
     _add_engine(ds, "step loop", "the same step, different random numbers")
-    ds.set_defaults(run=_dsmc)
+    ds.set_defaults(run=_noted(_dsmc))
 
     mdp = sub.add_parser("md", help="event-driven MD of Δ-model hard disks: MSD, D0, pressure")
     _add_simulation(mdp, tracers=4, density_required=True)
@@ -520,7 +563,7 @@ def build_parser():
         help="MSD and temperature samples per mean free time (default 10)",
     )
     _add_engine(mdp, "event loop", "both process the same events")
-    mdp.set_defaults(run=_md)
+    mdp.set_defaults(run=_noted(_md))
 
     from .params import FIELDS
     from .theory import KEYS
@@ -575,7 +618,9 @@ def build_parser():
     )
     fitp.add_argument("--starts", type=int, default=8, help="starting points (default 8)")
     fitp.add_argument("--optimizer", choices=("lbfgs", "adam"), default="lbfgs")
-    fitp.add_argument("--seed", type=int, default=0, help="draws the extra starting points")
+    fitp.add_argument(
+        "--seed", type=_seed, default=0, help="draws the extra starting points, in [0, 2^32)"
+    )
     fitp.add_argument("--json", action="store_true", help="print one JSON object")
     fitp.set_defaults(run=_fit)
 

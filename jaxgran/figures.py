@@ -15,11 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._io import atomic
+from ._io import atomic, check_writable
 from .checks import check_params, unchecked
 from .params import FIELDS, Params
 from .phase import phase_diagram, plot_phase_diagram
-from .report import read_row
+from .report import csv_rows, read_row
 from .theory import coefficients
 
 __all__ = ["DSMC_FIGURES", "FIGURES", "MD_FIGURES", "MD_LONG_FIGURES", "make_figures"]
@@ -317,6 +317,10 @@ def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False
     unknown = [lab for lab in labels if lab not in registry]
     if unknown:
         raise ValueError(f"unknown figure label(s) {unknown}; choose from {list(registry)}")
+    if out is not None and os.path.isdir(out):  # before any figure is computed
+        for label in labels:
+            for suffix in (".png", ".csv"):
+                check_writable(os.path.join(out, label + suffix), "--out")
     t0 = time.perf_counter()
     for k, label in enumerate(labels):
         t = time.perf_counter()
@@ -492,10 +496,8 @@ def _kept_rows(out, label, methods):
     path = None if out is None else os.path.join(out, f"{label}.csv")
     if path is None or not os.path.exists(path):
         return []
-    with open(path, newline="") as fh:
-        old = list(csv.DictReader(fh))
     kept = []
-    for line, r in enumerate(old, start=2):
+    for line, r in csv_rows(path):
         r["method"] = r.get("method") or "DSMC"  # CSVs from before the MD had DSMC only
         if r["method"] not in methods:
             try:

@@ -10,6 +10,7 @@ import contextvars
 import functools
 import importlib
 import math
+import operator
 import os
 import time
 from collections.abc import Callable
@@ -19,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._io import check_writable
 from .._progress import Progress
 from ..checks import unchecked
 from . import checkpoint as ckpt
@@ -69,7 +71,9 @@ class Simulator:
     replica (traceable: the driver ``vmap``s it over points and replicas); ``advance(state, n)``:
     n ticks of a state with leading (points, replicas) axes; ``fresh(state)``: the observables
     restarted (after equilibration); ``collisions(state)``: collisions since they restarted;
-    ``ticks_per_tau``: ticks per mean free time."""
+    ``ticks_per_tau``: ticks per mean free time; ``check(state, points, done, start)``: raise
+    ``ValueError`` unless a state read from a file is one the engines can run ``done`` ticks
+    into its run, the observables restarted at tick ``start``."""
 
     name: str
     init: Callable
@@ -77,16 +81,18 @@ class Simulator:
     fresh: Callable
     collisions: Callable
     ticks_per_tau: int
+    check: Callable
 
 
 def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
-              init_config=None) -> Simulator:  # fmt: skip
+              check, init_config=None) -> Simulator:  # fmt: skip
     """The :class:`Simulator` of ``engine`` (None: :func:`default_engine`) for the simulator
     package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
     provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
-    key)`` and ``fresh(s, config)`` of one replica. ``init_config``: the config ``init`` and
-    ``fresh`` are given (default ``config``), one that leaves out the fields they do not read,
-    so that runs whose configs differ only there share their compiled programs."""
+    key)`` and ``fresh(s, config)`` of one replica, ``check(s, points, config, done, start)``
+    of a batch. ``init_config``: the config ``init`` and ``fresh`` are given (default
+    ``config``), one that leaves out the fields they do not read, so that runs whose configs
+    differ only there share their compiled programs."""
     module = engine_module(name, engine)
     shared = config if init_config is None else init_config
     return Simulator(
@@ -96,6 +102,7 @@ def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
         fresh=lambda s: _fresh_batch(s, fresh, shared),
         collisions=collisions,
         ticks_per_tau=ticks_per_tau,
+        check=lambda s, q, done, start: check(s, q, config, done, start),
     )
 
 
@@ -167,6 +174,10 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
                 f"the checkpoint {resume.path} is {done} ticks into its run, past the "
                 f"collision_times={collision_times:g} asked for ({n_total} ticks)"
             )
+        try:  # before any engine indexes memory with what the file says
+            sim.check(jax.device_get(state), points, done, n_equil if done >= n_equil else 0)
+        except ValueError as err:
+            raise ValueError(f"{resume.path} is not a state this run can continue: {err}") from None
     state = jax.block_until_ready(sim.advance(state, 0))  # compiles (or loads numba's cache)
     t_ready = time.perf_counter()
     sampling = done >= n_equil
@@ -219,9 +230,17 @@ def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replica
                 f"got {max_lag!r}"
             )
         longest = max(int(round(max_lag * ticks_per_tau)), 2)
+    if checkpoint is not None:  # before the run, not at its first chunk
+        check_writable(checkpoint, "checkpoint")
     saved = None if resume is None else ckpt.load(resume, name)
-    if saved is not None and lags is None:
-        lags = saved.options["lags"]
+    if saved is not None and lags is None:  # the grid was made for the saved collision_times
+        try:
+            ticks_saved = float(saved.options["collision_times"]) * ticks_per_tau
+            lags = check_lags(saved.options["lags"], ticks_saved)
+        except ValueError as err:
+            raise ValueError(f"{saved.path}: the checkpoint's {err}") from None
+    elif lags is not None:
+        lags = check_lags(lags, float(collision_times) * ticks_per_tau)
     config = configure(points, max_lag=longest, lags=lags)
     header = ckpt.run_header(
         name, points, replicas=replicas, key=key, equilibration=equilibration,
@@ -367,6 +386,22 @@ def _check_run_length(collision_times, ticks_per_tau, name, lags_per_tick):
             f"collision_times={collision_times:g} is too short for an MSD of two lags "
             f"(at least {shortest:g} mean free times with {name}={ticks_per_tau})"
         )
+
+
+def check_lags(lags, ticks):
+    """``lags`` (a lag grid given, or read from a checkpoint) as a tuple of ints; ``ValueError``
+    unless they rise strictly from at least 1 to at most ``ticks`` (the run's length), as the
+    grid of a fresh run (:func:`jaxgran.sim.observables.log_lags`) does."""
+    try:
+        out = tuple(operator.index(x) for x in lags)
+    except TypeError:
+        raise ValueError(f"lags must be a sequence of integers, got {lags!r}"[:200]) from None
+    if not out or out[0] < 1 or any(b <= a for a, b in zip(out, out[1:])) or out[-1] > ticks:
+        raise ValueError(
+            f"lags must rise strictly from 1 or more to at most the run's {ticks:g} ticks, got "
+            f"{len(out)} lags from {out[:1]} to {out[-1:]}"
+        )
+    return out
 
 
 def check_memory(estimate, what, advice="fewer particles, tracers or replicas"):

@@ -46,7 +46,18 @@ from .. import driver
 from ..driver import Simulator, check_engine, results
 from ..observables import common_observables
 from .jax_engine import step
-from .state import BINS, C2_MAX, Config, Model, State, fresh, init, make_config, model
+from .state import (
+    BINS,
+    C2_MAX,
+    Config,
+    Model,
+    State,
+    check_state,
+    fresh,
+    init,
+    make_config,
+    model,
+)
 
 __all__ = ["Config", "Model", "State", "advance", "init", "make_config", "measure", "model",
            "run", "step"]  # fmt: skip
@@ -73,6 +84,10 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
         collisions_tg=tg,
         collision_frequency=2.0 * gg / (config.particles * float(np.sum(s.time))),
         violations=int(np.sum(s.tally.violations)),
+        # the DSMC's tracers take no room: gas pairs are drawn among the gas alone, with the
+        # gas's χ, so the density every measurement sees is the gas's (unlike the MD's)
+        n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
+        n_sigma2_total=float(np.ravel(s.model.n_sigma2)[0]),
         **_distributions(s),
     )
 
@@ -111,6 +126,7 @@ def simulator(config: Config, engine=None) -> Simulator:
         init=init,
         fresh=fresh,
         collisions=_collisions,
+        check=check_state,
         ticks_per_tau=config.steps_per_collision,
         # init and fresh do not read the chunk widths, which follow μ and ω: one compile
         # (~8 s on a CPU) serves every point of a mass- or size-ratio sweep
