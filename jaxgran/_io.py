@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import os
 import tempfile
 
@@ -13,16 +14,17 @@ def atomic(path, mode="w", **open_kw):
     """Open a temporary file beside ``path`` for writing; on success flush it to disk and
     ``os.replace`` it onto ``path`` (atomic on POSIX), on any exception delete it. A write
     that fails or is killed half-way leaves the previous ``path`` as it was. The temporary
-    name is short (``.jg`` + 8 random characters + ``.tmp``), so any name the folder allows for
-    ``path`` works; errors name ``path``, not the temporary file. A ``path`` that is a
-    symbolic link is written through: its target is replaced, the link stays."""
+    name is short (:func:`temporary_prefix` + 8 random characters + ``.tmp``), so any name
+    the folder allows for ``path`` works; errors name ``path``, not the temporary file. A
+    ``path`` that is a symbolic link is written through: its target is replaced, the link
+    stays."""
     path = os.fspath(path)
     if os.path.islink(path):  # write through a link (its target is the file meant), keep it
         path = os.path.realpath(path)
     folder = os.path.dirname(path) or "."
     if os.path.isdir(path):
         raise IsADirectoryError(errno.EISDIR, "is a directory, not a file", path)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".jg", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=temporary_prefix(path), suffix=".tmp")
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; an ordinary file is wanted
         with os.fdopen(fd, mode, **open_kw) as fh:
@@ -37,6 +39,13 @@ def atomic(path, mode="w", **open_kw):
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def temporary_prefix(path) -> str:
+    """``.jg`` + 8 hex digits of the target's name: :func:`atomic`'s temporary files for
+    ``path`` start with it (short whatever the name, and findable after a killed write)."""
+    name = os.path.basename(os.fspath(path))
+    return ".jg" + hashlib.sha256(os.fsencode(name)).hexdigest()[:8]
 
 
 def _umask():

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import types
 from collections.abc import Mapping
 from dataclasses import field
 
@@ -20,16 +21,18 @@ class Record(Mapping):
 
     @classmethod
     @functools.cache
-    def descriptions(cls) -> dict[str, tuple[str, str]]:
+    def descriptions(cls) -> Mapping[str, tuple[str, str]]:
         """(symbol, meaning) of every key."""
-        return {
-            f.name: (f.metadata.get("symbol", f.name), f.metadata.get("doc", ""))
-            for f in dataclasses.fields(cls)
-            if not f.metadata.get("static")
-        }
+        return types.MappingProxyType(
+            {
+                f.name: (f.metadata.get("symbol", f.name), f.metadata.get("doc", ""))
+                for f in dataclasses.fields(cls)
+                if not f.metadata.get("static")
+            }
+        )
 
     def __getitem__(self, key):
-        if key not in self.descriptions():
+        if not isinstance(key, str) or key not in self.descriptions():
             raise KeyError(key)
         return getattr(self, key)
 

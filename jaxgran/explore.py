@@ -60,8 +60,8 @@ def sweep(
     scalar ``fn``), dimensions: the path first, then ``axes`` in order; the coordinates;
     the fixed parameters in ``attrs``. Variables and coordinates carry ``long_name``,
     ``symbol`` and ``units`` (``"1"``: every quantity is reduced) where jaxgran knows them
-    (the fields of :class:`Params`, :class:`~jaxgran.Coefficients` and
-    :class:`~jaxgran.sonine.Solution`, and a theory function's own name).
+    (the fields of :class:`Params` and :class:`~jaxgran.Coefficients`, a theory function's own
+    name). Every output must be a scalar per point.
     """
     base = Params() if base is None else base
     along = dict(along or {})
@@ -80,9 +80,11 @@ def sweep(
     if len({values[f].size for f in along}) > 1:
         sizes = ", ".join(f"{f} {values[f].size}" for f in along)
         raise ValueError(f"the fields along the path need one length, got {sizes}")
+    if dim is not None and not along:
+        raise ValueError("dim names the dimension of a path: give along={field: values, ...}")
     path = dim or next(iter(along), None)
-    if path is not None and path in axes:
-        raise ValueError(f"dim {path!r} names a grid axis; choose another name")
+    if path is not None and (path in axes or (path in FIELDS and path not in along)):
+        raise ValueError(f"dim {path!r} names another field; choose one of along's or a new name")
     # each dimension: its name and the fields it sets
     dims = ([(path, list(along))] if along else []) + [(name, [name]) for name in axes]
     check_params(base)

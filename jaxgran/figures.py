@@ -409,7 +409,10 @@ def _converged(points, orders=None):
     their orders P = P0 = K (a list, default SONINE_ORDER), as one Solution of arrays."""
     points = [{**Params().__dict__, "alpha0": q["alpha"], **q} for q in points]
     n = len(points)
-    orders = np.asarray(orders or [SONINE_ORDER] * n)
+    orders = np.broadcast_to(np.asarray(SONINE_ORDER if orders is None else orders), (n,))
+    inside = (orders >= 1) & (orders <= SONINE_ORDER)
+    if not np.issubdtype(orders.dtype, np.integer) or not np.all(inside):
+        raise ValueError(f"Sonine orders must be integers in 1..{SONINE_ORDER}, got {orders}")
     points += [points[-1]] * (-n % _CHUNK)
     orders = np.concatenate([orders, np.full(-n % _CHUNK, orders[-1])])
 

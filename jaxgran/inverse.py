@@ -32,10 +32,15 @@ __all__ = ["SONINE_KEYS", "FitResult", "fit", "sonine_model"]
 _clip = float(np.log(RATIO_MAX))  # |u| bound of the exponential maps: the trusted range
 
 # field → (u → value, value → u): smooth bijections of R onto (the interior of) each domain
+_PHI_BELOW = float(np.nextafter(PHI_MAX, 0.0))
 _TO_DOMAIN = {
     "alpha": (jax.nn.sigmoid, lambda x: jnp.log(x) - jnp.log1p(-x)),
     "size_ratio": (lambda u: jnp.exp(jnp.clip(u, -_clip, _clip)), jnp.log),
-    "phi": (lambda u: PHI_MAX * jax.nn.sigmoid(u), lambda x: jnp.log(x / (PHI_MAX - x))),
+    # (the minimum: PHI_MAX·sigmoid(u) rounds to PHI_MAX itself, outside the domain, for u ≳ 37)
+    "phi": (
+        lambda u: jnp.minimum(PHI_MAX * jax.nn.sigmoid(u), _PHI_BELOW),
+        lambda x: jnp.log(x / (PHI_MAX - x)),
+    ),
     "gstar": (lambda u: u, lambda x: x),
 }
 _TO_DOMAIN.update(

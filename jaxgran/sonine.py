@@ -372,7 +372,7 @@ class Solution(Record):
         where = lambda bad: f" at {bad.sum()} of {bad.size} points" if bad.ndim else ""
         if not converged.all():
             bad = ~converged
-            worst = float(np.max(np.where(bad, np.asarray(self.residual), -np.inf)))
+            worst = float(np.nanmax(np.where(bad, np.asarray(self.residual), -np.inf)))
             out.append(f"Newton did not converge{where(bad)} (residual {worst:.2g})")
         if not settled.all():
             bad = ~settled
@@ -380,7 +380,7 @@ class Solution(Record):
                                np.abs(np.asarray(self.gamma0 / self.gamma0_lower) - 1))  # fmt: skip
             out.append(
                 f"not converged in the order{where(bad)}: D0* or gamma0 moved by "
-                f"{'up to ' if bad.ndim else ''}{float(np.max(np.where(bad, moved, 0))):.1%} "
+                f"{'up to ' if bad.ndim else ''}{float(np.nanmax(np.where(bad, moved, 0))):.1%} "
                 "from one order lower; raise the order"
             )
         return out

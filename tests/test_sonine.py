@@ -130,6 +130,7 @@ def test_solution_is_a_mapping_and_flags_batches():
     fine = sonine.solve(jg.Params(alpha=0.95, mass_ratio=4.0), 2)
     assert unsettled["D0"] == unsettled.D0 and list(unsettled)[:3] == ["delta_star", "a", "gamma0"]
     assert set(dict(fine)) == set(sonine.Solution.descriptions()) and "P" not in fine
+    assert [1] not in fine and "D0" in fine
     batch = jax.tree_util.tree_map(lambda *x: np.stack(x), unsettled, fine, fine)
     (flag,) = batch.flags
     assert "at 1 of 3 points" in flag and f"{unsettled.flags[0].split('by ')[1][:5]}" in flag

@@ -54,6 +54,9 @@ def test_sweep_along_a_path_is_one_dimension_with_true_labels():
     assert named["value"].dims == ("path",) and named["value"].attrs["symbol"] == "D0*"
     with pytest.raises(ValueError, match="one length, got size_ratio 3, mass_ratio 2"):
         jg.sweep(jg.D0, BASE, along={"size_ratio": w, "mass_ratio": [1.0, 2.0]})
+    for kw in (dict(dim="s", alpha=[0.5, 0.6]), dict(along={"size_ratio": w}, dim="phi")):
+        with pytest.raises(ValueError, match="dim"):
+            jg.sweep(jg.D0, BASE, **kw)
 
 
 def test_sweep_bad_input():

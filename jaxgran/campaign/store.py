@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from .._io import atomic
+from .._io import atomic, temporary_prefix
 from ..sim.checkpoint import _versions
 from .plan import Task, canonical, content_hash
 
@@ -168,8 +168,8 @@ def remove_temporaries(store, task: Task):
     """Delete the temporary files of this task's writes (its result, its checkpoint) that a
     worker killed half-way left; called by the one worker that runs the task."""
     for path in (result_path(store, task), partial_path(store, task)):
-        folder, name = os.path.split(path)
-        for tmp in glob.glob(os.path.join(glob.escape(folder), f".{glob.escape(name)}.*.tmp")):
+        folder = os.path.dirname(path)
+        for tmp in glob.glob(os.path.join(glob.escape(folder), f"{temporary_prefix(path)}*.tmp")):
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
 
