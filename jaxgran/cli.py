@@ -275,10 +275,10 @@ def _from_checkpoint(args, simulator):
                 "and only --collision-times may change"
             )
     phi = header["params"]["phi"][0]
-    if "density" in args.explicit and not math.isclose(
-        solid_fraction(args.density), phi, rel_tol=1e-12
-    ):
-        raise ValueError(f"--density {args.density} disagrees with the checkpoint {args.resume}")
+    for name, asked in (("density", args.density), ("phi", args.solid_fraction)):
+        given = asked if name == "phi" or asked is None else solid_fraction(asked)
+        if name in args.explicit and not math.isclose(given, phi, rel_tol=1e-12):
+            raise ValueError(f"--{name} {asked} disagrees with the checkpoint {args.resume}")
     return phi
 
 
@@ -291,10 +291,16 @@ def _simulate(args, module, label, **options):
         args.density = float(reduced_density(phi))
         args.checkpoint = args.checkpoint or args.resume  # a resumed run keeps saving there
     else:
-        if args.alpha is None or args.density is None:
-            missing = "--alpha" if args.alpha is None else "--density"
+        if args.solid_fraction is None:
+            args.density = args.default_density if args.density is None else args.density
+        if args.alpha is None or (args.density is None and args.solid_fraction is None):
+            missing = "--alpha" if args.alpha is None else "--density (or --phi)"
             raise ValueError(f"the option {missing} is required (or --resume FILE)")
-        phi = solid_fraction(check("n_sigma2", args.density))
+        if args.solid_fraction is not None:  # φ as given, nσ² from it
+            phi = check("phi", args.solid_fraction)
+            args.density = float(reduced_density(phi))
+        else:
+            phi = solid_fraction(check("n_sigma2", args.density))
     if args.checkpoint is not None:
         check_writable(args.checkpoint, "--checkpoint")
     p = _params(args).replace(phi=phi)
@@ -314,17 +320,20 @@ def _simulate(args, module, label, **options):
     )
     r = {k: v for k, v in results[0].items() if k not in ("lags", "msd", "msd_groups")}
     if args.json:  # the c² histograms as lists; a NaN error bar (one group) is null
-        r = {k: [_json_number(float(x)) for x in v] if isinstance(v, np.ndarray) else
-             _json_number(v) if isinstance(v, float) else v for k, v in r.items()}  # fmt: skip
-        print(json.dumps(r, allow_nan=False))
+        print(json.dumps(_jsonable(r), allow_nan=False))
         return
     print(
         f"{label}  α={p.alpha:g} α0={p.alpha0:g} ω={p.size_ratio:g} μ={p.mass_ratio:g} "
         f"λ={p.lam:g} nσ²={args.density:g}  N={args.particles} N0={args.tracers} "
         f"replicas={args.replicas} engine={r['engine']}"
     )
-    for key, value in r.items():
-        if np.ndim(value) == 0 and key != "engine":  # the histograms etc. only in --json
+    flat = {
+        f"{k}.{q}" if isinstance(v, dict) else k: x
+        for k, v in r.items()
+        for q, x in (v.items() if isinstance(v, dict) else [(k, v)])
+    }
+    for key, value in flat.items():  # the histograms etc. only in --json
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
             print(f"  {key:<20}{value:>+22.12g}")
 
 
@@ -352,6 +361,15 @@ def _json_number(x):
     """A float for JSON, or None where it is not finite (JSON has no NaN or inf)."""
     x = float(x)
     return x if np.isfinite(x) else None
+
+
+def _jsonable(value):
+    """``value`` with arrays as lists and every float through :func:`_json_number`."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return [_json_number(float(x)) for x in value.ravel()]
+    return _json_number(value) if isinstance(value, float) else value
 
 
 def _fit(args):
@@ -443,13 +461,24 @@ def _add_simulation(parser, tracers, density_required=False):
     in :func:`_simulate`: with --resume they come from the checkpoint)."""
     _add_params(parser, gas_state=False, alpha_required=False)
     parser.set_defaults(phi=0.0, gstar=0.0)
-    parser.add_argument(
+    density = parser.add_mutually_exclusive_group()
+    density.add_argument(
         "--density",
         type=float,
-        default=None if density_required else 0.1,
+        default=None,
         metavar="NSIGMA2",
-        help="reduced density n σ²" + (" (required)" if density_required else " (default 0.1)"),
+        help="reduced density n σ²"
+        + (" (or --phi; one is required)" if density_required else " (default 0.1)"),  # fmt: skip
     )
+    density.add_argument(
+        "--phi",
+        dest="solid_fraction",
+        type=float,
+        default=None,
+        metavar="PHI",
+        help="the solid fraction φ = π n σ²/4 instead of --density",
+    )
+    parser.set_defaults(default_density=None if density_required else 0.1)
     parser.add_argument(
         "--particles", type=int, default=4000, help="gas particles N (default 4000)"
     )

@@ -376,11 +376,27 @@ def test_dsmc_cli_json_and_seed():
         "collisions_per_s",
         "startup_s",
         "equilibration_s",
+        "gamma0_err",
+        "a2_err",
     }
     assert keys <= set(r) and r["collisions"] > 1000 and r["engine"] == "numba"
-    assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
-    p = jg.Params(alpha=0.8, size_ratio=1.5, mass_ratio=2.0, lam=2.0, phi=jg.solid_fraction(0.2))
+    assert r["gamma0_err"] > 0 and r["a2_err"] > 0  # over the 2 replicas
+    # the same run with --phi for --density: same seed, same numbers
+    phi = float(jg.solid_fraction(0.2))
+    same = [*args[: args.index("--density")], "--phi", repr(phi), *args[args.index("0.2") + 1 :]]
+    again = json.loads(run_cli(*same).stdout)
+    assert again["D0"] == r["D0"] and again["params"] == r["params"]
+    p = jg.Params(alpha=0.8, size_ratio=1.5, mass_ratio=2.0, lam=2.0, phi=phi)
     np.testing.assert_allclose(r["theory_D0"], jg.D0(p), rtol=1e-12)
+    assert r["params"] == {**{f: float(getattr(p.resolved(), f)) for f in jg.FIELDS},
+                           "n_sigma2": pytest.approx(0.2, rel=1e-14)}  # fmt: skip
+    s = jg.sonine.solve(p, 4)
+    assert r["theory"] == {"D0": r["theory_D0"], "gamma0": pytest.approx(float(jg.gamma0(p))),
+                           "delta_star": pytest.approx(float(jg.delta_star(0.8))),
+                           "a2": 0.0, "b2": 0.0}  # fmt: skip
+    assert r["converged"]["order"] == 4 and r["converged"]["b2"] == pytest.approx(float(s.b[0]))
+    both = run_cli(*args[:-1], "--phi", "0.1")
+    assert both.returncode == 2 and "not allowed with argument" in both.stderr
 
 
 @pytest.mark.parametrize(

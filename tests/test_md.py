@@ -301,8 +301,11 @@ def test_md_cli_json_and_seed():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     keys = {"D0", "D0_err", "delta_star", "gamma0", "a2", "collisions", "wall_s",
-            "collisions_per_s", "p_star", "collision_frequency", "theory_D0"}  # fmt: skip
+            "collisions_per_s", "p_star", "collision_frequency", "theory_D0", "gamma0_err",
+            "a2_err", "params", "theory", "converged", "equilibration_s"}  # fmt: skip
     assert keys <= set(r) and r["collisions"] > 300
+    assert set(r["theory"]) == set(r["converged"]) - {"order", "settled"}
+    assert r["params"]["n_sigma2"] == pytest.approx(0.2) and r["params"]["lam"] == 2.0
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
 
 

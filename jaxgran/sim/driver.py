@@ -305,18 +305,42 @@ def _progress(sim, state, done, n_total, t0, t_sample, c_sample):
             f"{now - t0:.1f} s, {phase}")  # fmt: skip
 
 
+CONVERGED_ORDER = 4
+"""P = P0 = K of the converged theory that every run reports beside its measurements."""
+
+
+def theory_at(p) -> dict:
+    """The run's point ``params`` (every field, φ and nσ² both) and the theory there:
+    ``theory`` (first Sonine: D0* of Eq. 4.4, γ0 of Eq. 2.6.2, Δ* of Eq. 1.17, a2 = b2 = 0)
+    and ``converged`` (:func:`jaxgran.sonine.solve` at order :data:`CONVERGED_ORDER`)."""
+    from .. import gas, sonine, tracer
+    from ..params import FIELDS
+    from ..transport import D0
+
+    s = sonine.solve(p, CONVERGED_ORDER)
+    params = {f: float(getattr(p, f)) for f in FIELDS}
+    return dict(
+        params={**params, "n_sigma2": float(gas.reduced_density(p.phi))},
+        theory=dict(D0=float(D0(p)), gamma0=float(tracer.gamma0(p)),
+                    delta_star=float(gas.delta_star(p.alpha)), a2=0.0, b2=0.0),
+        converged=dict(order=CONVERGED_ORDER, D0=float(s.D0), gamma0=float(s.gamma0),
+                       delta_star=float(s.delta_star), a2=float(s.a[0]), b2=float(s.b[0]),
+                       settled=bool(s.settled)),
+    )  # fmt: skip
+
+
 def results(state, points, n_points, measure, timing: Timing, engine, extra=None):
     """Per point: ``measure(state of the point)`` plus ``theory_D0`` (first Sonine, Eq. 4.4),
-    ``extra(point)``, the ``engine`` and the run's timing: ``wall_s`` (the whole run),
-    ``startup_s`` (initial states, compilation or cache load), ``equilibration_s`` and
-    ``collisions_per_s`` (every point and replica's collisions over the sampling phase's wall
-    time)."""
+    :func:`theory_at` the point (``params``, ``theory``, ``converged``), ``extra(point)``, the
+    ``engine`` and the run's timing: ``wall_s`` (the whole run), ``startup_s`` (initial
+    states, compilation or cache load), ``equilibration_s`` and ``collisions_per_s`` (every
+    point and replica's collisions over the sampling phase's wall time)."""
     from ..transport import D0
 
     out = []
     for si, pi in per_point(state, points, n_points):
         r = measure(si)
-        r.update(theory_D0=float(D0(pi)), **(extra(pi) if extra else {}))
+        r.update(theory_D0=float(D0(pi)), **theory_at(pi), **(extra(pi) if extra else {}))
         r.update(engine=engine, wall_s=timing.wall_s, startup_s=timing.startup_s,
                  equilibration_s=timing.equilibration_s,
                  collisions_per_s=timing.collisions_per_s)  # fmt: skip

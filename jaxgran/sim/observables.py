@@ -250,13 +250,18 @@ def common_observables(s, config, tick, fit_from=0.2) -> dict:
         n_sigma2=float(np.ravel(s.model.n_sigma2)[0]),
         fit_from=fit_from,
     )
+    # per replica (the leading axes of the sums), for standard errors as D0_err's
+    each = lambda x: np.ravel(np.asarray(x, float))  # noqa: E731
+    n_r = each(s.sums.samples)
     return dict(
         D0=D0,
         D0_err=D0_err,
         T=T,
         gamma0=float(np.sum(s.sums.T0) / samples) / T,
+        gamma0_err=float(standard_error(each(s.sums.T0) / each(s.sums.T))),
         delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
         a2=float(np.sum(s.sums.a2) / samples),
+        a2_err=float(standard_error(each(s.sums.a2) / n_r)),
         time=float(np.ravel(s.time)[0]),
         lags=lags,
         msd=msd,
