@@ -304,7 +304,7 @@ def test_md_cli_json_and_seed():
             "collisions_per_s", "p_star", "collision_frequency", "theory_D0", "gamma0_err",
             "a2_err", "params", "theory", "converged", "equilibration_s"}  # fmt: skip
     assert keys <= set(r) and r["collisions"] > 300
-    assert set(r["theory"]) == set(r["converged"]) - {"order", "settled"}
+    assert set(r["theory"]) == set(r["converged"]) - {"order", "settled", "converged"}
     assert r["params"]["n_sigma2"] == pytest.approx(0.2) and r["params"]["lam"] == 2.0
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
 

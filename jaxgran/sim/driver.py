@@ -325,7 +325,7 @@ def theory_at(p) -> dict:
                     delta_star=float(gas.delta_star(p.alpha)), a2=0.0, b2=0.0),
         converged=dict(order=CONVERGED_ORDER, D0=float(s.D0), gamma0=float(s.gamma0),
                        delta_star=float(s.delta_star), a2=float(s.a[0]), b2=float(s.b[0]),
-                       settled=bool(s.settled)),
+                       settled=bool(s.settled), converged=bool(s.converged)),
     )  # fmt: skip
 
 
