@@ -294,8 +294,9 @@ def _simulate(args, module, label, **options):
         if args.solid_fraction is None:
             args.density = args.default_density if args.density is None else args.density
         if args.alpha is None or (args.density is None and args.solid_fraction is None):
-            missing = "--alpha" if args.alpha is None else "--density (or --phi)"
-            raise ValueError(f"the option {missing} is required (or --resume FILE)")
+            missing = "--alpha" if args.alpha is None else "--density"
+            other = "" if args.alpha is None else "--phi, or "
+            raise ValueError(f"the option {missing} is required (or {other}--resume FILE)")
         if args.solid_fraction is not None:  # φ as given, nσ² from it
             phi = check("phi", args.solid_fraction)
             args.density = float(reduced_density(phi))
