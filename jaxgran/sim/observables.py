@@ -7,6 +7,7 @@ same arithmetic in the same order: the numba engines are tested against these)."
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -274,6 +275,16 @@ def expect(ok, text):
     from a file, checked before any engine indexes memory with it."""
     if not np.all(ok):
         raise ValueError(text)
+
+
+def check_model(saved, points, config, model):
+    """Refuse (``ValueError``) a saved batch of models (leading axes: points, replicas) that is
+    not ``model(point, config)`` of every point, field by field, to 1e-12."""
+    want = jax.device_get(jax.vmap(lambda q: model(q, config))(points))
+    for f in dataclasses.fields(want):
+        expect(np.isclose(getattr(saved, f.name), np.expand_dims(getattr(want, f.name), 1),
+                          rtol=1e-12, atol=0),
+               f"its model's {f.name} is not that of its parameters")  # fmt: skip
 
 
 def check_observed(lagged, sums: Sums, grid: LagGrid, first, last):

@@ -305,13 +305,9 @@ def check_state(s: State, points: Params, config: Config, done, start):
     −1 meant no collision), a carried fraction outside [0, 1), not ``done`` steps into its
     run, or observables that are not those of the steps after ``start``."""
     from ..driver import flatten_batch
-    from ..observables import check_observed, expect
+    from ..observables import check_model, check_observed, expect
 
-    want = jax.device_get(jax.vmap(lambda q: model(q, config))(points))
-    for f in dataclasses.fields(Model):
-        saved, asked = getattr(s.model, f.name), getattr(want, f.name)
-        expect(np.isclose(saved, np.expand_dims(asked, 1), rtol=1e-12, atol=0),
-               f"its model's {f.name} is not that of its parameters")  # fmt: skip
+    check_model(s.model, points, config, model)
     s = flatten_batch(s, s.time.shape, np.asarray)
     p = s.particles
     expect(np.isfinite(p.vel), "a velocity is not finite")

@@ -393,14 +393,10 @@ def check_state(s: State, points: Params, config: Config, done, start):
     ``points``, each particle in its cell's slot and inside the cell, no event before the
     clock, ``done`` ticks into its run with the observables restarted at tick ``start``."""
     from ..driver import flatten_batch
-    from ..observables import check_observed, expect
+    from ..observables import check_model, check_observed, expect
 
     G, C, P = config.grid, config.capacity, config.total
-    want = jax.device_get(jax.vmap(lambda q: model(q, config))(points))
-    for f in dataclasses.fields(Model):
-        saved, asked = getattr(s.model, f.name), getattr(want, f.name)
-        expect(np.isclose(saved, np.expand_dims(asked, 1), rtol=1e-12, atol=0),
-               f"its model's {f.name} is not that of its parameters")  # fmt: skip
+    check_model(s.model, points, config, model)
     s = flatten_batch(s, s.time.shape, np.asarray)
     p, ev, B = s.particles, s.events, s.time.shape[0]
     expect((p.cell >= 0) & (p.cell < G * G), f"a particle's cell is outside [0, {G * G})")
