@@ -1,7 +1,7 @@
 """Event-driven molecular dynamics of Δ-model hard disks (Sec. 6).
 
 N gas disks (σ = m = 1) and N0 tracers (σ0 = ω, m0 = μ) in a periodic square box of side
-L = √(N/n) (n σ² the gas density), moving freely between collisions. Units and energy scale as
+L = √(N/n) (n σ² the gas density; between walls, a box of any height H, L = N/(nH)), moving freely between collisions. Units and energy scale as
 in the DSMC: Δ = Δ*(α) of Eq. (1.17), so the predicted HSS temperature is T = 1/2 (v0 = 1),
 and Δ0 = λΔ. Gas pairs collide by Eqs. (1.1)–(1.2), tracer–gas pairs by
 Eqs. (2.2.1bis)–(2.2.2bis) (the gas partner recoils: this is the real dynamics), and two tracers
@@ -40,7 +40,7 @@ round-off, which a test checks event for event; only their stored predictions ma
 both pieces of the same name, or the test fails.
 
 In gravity (``run(gravity=G)``, G = m g σ/T_HSS along −y) the box is closed in y by hard
-elastic walls at y = 0 and y = L (x stays periodic), and only the numba engine runs it: the
+elastic walls at y = 0 and y = H (x stays periodic; ``height`` H, default L), and only the numba engine runs it: the
 relative motion of a pair stays straight, so pair prediction is unchanged; flights, crossings
 in y and wall hits become parabolas and quadratics (:mod:`.geometry`). Energy is then kinetic
 plus potential, and the profiles in y (:func:`column_profiles`) are the measurement.
@@ -149,7 +149,7 @@ def cloud_profiles(s: State, config: Config) -> dict:
     R = counts.shape[0]
     T_err = np.sqrt(R / max(R - 1, 1) * np.sum(resid**2, axis=0)) / np.maximum(total, 1)
     T_err = T_err if R > 1 else np.nan * T_err
-    box = float(np.min(s.model.box))
+    box = float(np.min(np.minimum(s.model.box, s.model.height)))
     keep = np.all(total > 0, axis=0) & ((k + 1) * w <= box / 2)
     out = dict(cloud_r=(k[keep] + 0.5) * w)
     for i, kind in enumerate(("tracer", "gas")):
@@ -160,26 +160,28 @@ def cloud_profiles(s: State, config: Config) -> dict:
     return out
 
 
-def column_profiles(s: State, config: Config) -> dict:
+def column_profiles(s: State, config: Config, part=None) -> dict:
     """The profiles in y between walls (:class:`.state.Column`), time-averaged over the
-    samples and the replicas, at the bin centres ``y`` (σ) of bins of height w = L/bins:
+    samples and the replicas, at the bin centres ``y`` (σ) of bins of height w = H/bins:
     the number densities of the gas ``n`` and of the tracers ``n0`` (particles per σ² in the
-    bin, L w of area), the temperatures ``T`` = m⟨v²⟩/d and ``T0`` = m0⟨v0²⟩/d (d = 2, the lab
+    bin, L w of area, L the box's width), the temperatures ``T`` = m⟨v²⟩/d and ``T0`` = m0⟨v0²⟩/d (d = 2, the lab
     frame), the gas kurtosis ``a2`` = ⟨v⁴⟩/(2⟨v²⟩²) − 1 and the local solid fraction of all
     disks ``phi`` = π(n + n0 ω²)/4. Each has its standard error (``_err``) over the full time
     blocks of every replica as independent samples (:func:`standard_error`): the time
     blocks are ``column_blocks`` consecutive ones, or half as many after a merge, so the error
     holds the correlations in time shorter than a block. T, T0 and a2 are ratios of the
     pooled sums, their errors the spread of the per-block ratios; NaN where a bin is empty in
-    some block. Keys ``column_y``, ``column_n``, … and each with ``_err`` but ``y``."""
+    some block. Keys ``column_y``, ``column_n``, … and each with ``_err`` but ``y``.
+    ``part`` = (k, parts): the k-th of ``parts`` equal runs of the full blocks only (to see
+    whether the profiles still drift)."""
     c = jax.device_get(s.column)
     K, bins = config.column_blocks, config.column_bins
     sums = np.asarray(c.sums, float).reshape(-1, K, 5, bins)
     length = int(np.ravel(c.length)[0])
     samples = int(np.ravel(c.samples)[0])
     full = min(samples // length, K)
-    L = float(np.ravel(s.model.box)[0])
-    w, mu = L / bins, float(np.ravel(s.model.mass_ratio)[0])
+    L, H = float(np.ravel(s.model.box)[0]), float(np.ravel(s.model.height)[0])
+    w, mu = H / bins, float(np.ravel(s.model.mass_ratio)[0])
     omega = float(np.ravel(s.model.contact[..., 2])[0])
 
     def fields(x, count):
@@ -191,6 +193,10 @@ def column_profiles(s: State, config: Config) -> dict:
                         a2=0.5 * x[..., 4, :] / x[..., 0, :] / v2**2 - 1.0,
                         phi=0.25 * np.pi * (n + n0 * omega**2))  # fmt: skip
 
+    if part is not None:
+        k, parts = part
+        sums = sums[:, k * full // parts : (k + 1) * full // parts]
+        samples, full = length * sums.shape[1], sums.shape[1]
     total = fields(sums.sum(axis=(0, 1)), samples * sums.shape[0])
     blocks = fields(sums[:, :full].reshape(-1, 5, bins), length)
     out = dict(column_y=(np.arange(bins) + 0.5) * w)
@@ -274,6 +280,7 @@ def run(
     occupancy=1.0,
     engine=None,
     gravity=None,
+    height=None,
 ):
     """Run the MD at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points,
     φ > 0) for ``equilibration`` then ``collision_times`` mean free times τ, ``replicas``
@@ -292,8 +299,9 @@ def run(
     times (default a quarter of the run). Raises ``RuntimeError`` if a cell
     overflowed or an interval hit ``max_events`` (the run is then invalid).
     ``gravity`` G = m g σ/T_HSS > 0: a uniform acceleration along −y, with hard elastic walls
-    at y = 0 and y = L (x stays periodic; :func:`make_config`); numba engine only (the
-    default then), and a checkpoint of such a run resumes with the same ``gravity`` only.
+    at y = 0 and y = H, ``height`` H in σ (default: the square box's side; x stays
+    periodic, :func:`make_config`); numba engine only (the default then), and a checkpoint
+    of such a run resumes with the same ``gravity`` and ``height`` only.
     The results then hold ``gravity`` and ``wall_hits``; p* (from the virial of the pair
     collisions alone) is not a pressure there."""
     if gravity is not None and engine is None:
@@ -307,7 +315,7 @@ def run(
     def configure(points, **lag):
         config = make_config(points, particles=particles, tracers=tracers, occupancy=occupancy,
                              samples_per_collision=samples_per_collision, gravity=gravity,
-                             **lag)  # fmt: skip
+                             height=height, **lag)  # fmt: skip
         if tracers >= particles:
             raise ValueError(
                 f"tracers must be fewer than the gas particles (a tracer limit), got {tracers} "
@@ -320,7 +328,7 @@ def run(
         ticks=("samples_per_collision", samples_per_collision),
         lags_per_tick=1 / 4,  # a quarter of the run: long lags have few independent origins
         options=dict(particles=particles, tracers=tracers, occupancy=occupancy, engine=engine,
-                     gravity=float(gravity or 0.0)),
+                     gravity=float(gravity or 0.0), height=height),
         replicas=replicas, key=key, equilibration=equilibration,
         collision_times=collision_times, chunk_collisions=chunk_collisions,
         checkpoint=checkpoint, resume=resume, lags=lags, progress=progress, max_lag=max_lag,

@@ -25,11 +25,13 @@ DX = np.array([-1, 0, 1] * 3)  # the 3 × 3 cells around a cell: x offsets
 DY = np.repeat([-1, 0, 1], 3)  # and y offsets, x fastest
 
 
-def neighbours(G):
-    """(G², 9) the 3 × 3 cells around each cell of a periodic G × G grid, in the order
-    (:data:`DX`, :data:`DY`) of :func:`predict`."""
-    c = np.arange(G * G)
-    return ((c[:, None] % G + DX) % G + G * ((c[:, None] // G + DY) % G)).astype(np.int64)
+def neighbours(G, Gy=None):
+    """(G Gy, 9) the 3 × 3 cells around each cell of a periodic grid of G cells along x and
+    ``Gy`` (default G) along y, in the order (:data:`DX`, :data:`DY`) of :func:`predict`
+    (between walls the rows beyond the floor and the ceiling are never entered)."""
+    Gy = G if Gy is None else Gy
+    c = np.arange(G * Gy)
+    return ((c[:, None] % G + DX) % G + G * ((c[:, None] // G + DY) % Gy)).astype(np.int64)
 
 
 def predict(p: Particles, m: Model, config: Config, k, t):
@@ -39,11 +41,12 @@ def predict(p: Particles, m: Model, config: Config, k, t):
     the root is real; an approaching pair already inside contact (round-off) meets at once.
     The 3 × 3 cells around k are read as 9 contiguous blocks of slots. Between walls
     (``config.walls``) in gravity the pair is the same, at the velocities at t, and the wall
-    of the box a fourth kind of event (:mod:`.geometry`)."""
+    of the box a fourth kind of event (:mod:`.geometry`); the box has sides L (x, periodic)
+    and H (y), its cells a and a_y."""
     G, N, L = config.grid, config.particles, m.box
     c = p.cell[k]
     cx, cy = c % G, c // G
-    nbr = (cx + DX) % G + G * ((cy + DY) % G)
+    nbr = (cx + DX) % G + G * ((cy + DY) % config.grid_y)
     cand = p.members[nbr].reshape(-1)
     x, y, vx, vy, t_ref = p.slots[nbr].reshape(-1, 5).T
     xk, yk, vxk, vyk, t_k = p.slots[c, jnp.minimum(p.slot[k], config.capacity - 1)]
@@ -68,12 +71,13 @@ def predict(p: Particles, m: Model, config: Config, k, t):
     n = jnp.argmin(dt)
     # walls of the own cell (position in the cell in [0, a])
     if config.walls:
-        g, qy, r = m.gravity, yk - cy * m.cell, 0.5 * jnp.where(tk, m.contact[2], m.contact[0])
+        g, qy = m.gravity, yk - cy * m.cell_y
+        r, H = 0.5 * jnp.where(tk, m.contact[2], m.contact[0]), m.height
         times = jnp.stack([
             dt[n],
             jnp.maximum(exit_time(xk - cx * m.cell, vxk, m.cell), 0.0),
-            jnp.minimum(rise_time(m.cell - qy, vyk, g), fall_time(qy, vyk, g)),
-            jnp.minimum(rise_time(L - r - yk, vyk, g), fall_time(yk - r, vyk, g)),
+            jnp.minimum(rise_time(m.cell_y - qy, vyk, g), fall_time(qy, vyk, g)),
+            jnp.minimum(rise_time(H - r - yk, vyk, g), fall_time(yk - r, vyk, g)),
         ])  # fmt: skip
     else:
         wall = [exit_time(xk - cx * m.cell, vxk, m.cell), exit_time(yk - cy * m.cell, vyk, m.cell)]

@@ -95,8 +95,10 @@ Replica = namedtuple(
     "block_arg tree_t tree_b col_time col_partner col_count tally "
     "scalars",  # virial, clock, Σv² and Σv⁴ (gas), Σv² (tracers)
 )
-# walls: Config.walls (then the y separation is not imaged); grav: Model.gravity
-Geometry = namedtuple("Geometry", "N G L a nbr contact alphas deltas mass_ratio walls grav")
+# G, L, a: the cells, side and cell side along x; Gy, H, ay along y (= G, L, a in the
+# periodic box); walls: Config.walls (then the y separation is not imaged); grav: Model.gravity
+Geometry = namedtuple("Geometry",
+                      "N G L a Gy H ay nbr contact alphas deltas mass_ratio walls grav")
 
 
 @_inline
@@ -147,9 +149,9 @@ def _settle(s, g, k, t, c, x, y, vx, vy, best, partner, found):
     kind, t_min = 0, best
     wx = t + _wall(x - (c % g.G) * g.a, vx, g.a)
     if g.walls:  # parabolic flights (.geometry's root choice)
-        qy, r = y - (c // g.G) * g.a, 0.5 * g.contact[2 if k >= g.N else 0]
-        wy = t + min(_rise_time(g.a - qy, vy, g.grav), _fall_time(qy, vy, g.grav))
-        ww = t + min(_rise_time(g.L - r - y, vy, g.grav), _fall_time(y - r, vy, g.grav))
+        qy, r = y - (c // g.G) * g.ay, 0.5 * g.contact[2 if k >= g.N else 0]
+        wy = t + min(_rise_time(g.ay - qy, vy, g.grav), _fall_time(qy, vy, g.grav))
+        ww = t + min(_rise_time(g.H - r - y, vy, g.grav), _fall_time(y - r, vy, g.grav))
     else:
         wy, ww = t + _wall(y - (c // g.G) * g.a, vy, g.a), np.inf
     if wx < t_min:
@@ -304,14 +306,14 @@ def _cross(s, g, i, axis, t):
     ti = slots[ci, si, 4]
     cx, cy = ci % G, ci // G
     move = 1 if (vxi if axis == 0 else vyi) > 0 else -1
-    new, wrap = _cell_step(cx if axis == 0 else cy, move, G)
+    new, wrap = _cell_step(cx if axis == 0 else cy, move, G if axis == 0 else g.Gy)
     cn = new + G * cy if axis == 0 else cx + G * new
     free = 0
     while free < C - 1 and s.members[cn, free] >= 0:
         free += 1
     if s.members[cn, free] >= 0:
         return 0
-    wall = (new + (move < 0)) * g.a
+    wall = (new + (move < 0)) * (g.a if axis == 0 else g.ay)
     slots[cn, free, 0] = wall if axis == 0 else xi
     slots[cn, free, 1] = wall if axis == 1 else yi
     slots[cn, free, 2], slots[cn, free, 3], slots[cn, free, 4] = vxi, vyi, max(t, ti)
@@ -329,14 +331,14 @@ def _cross(s, g, i, axis, t):
 @_inline
 def _bounce(s, g, i, t):
     """Particle ``i`` hits a wall of the box at time t (between walls): elastic, v_y → −v_y,
-    its row moved to t and onto the wall (y = r or L − r exactly). Its counter moves, as in a
+    its row moved to t and onto the wall (y = r or H − r exactly). Its counter moves, as in a
     collision, so that the predictions of others with it go stale."""
     C, slots = s.members.shape[1], s.slots
     ci, si = s.cell[i], min(s.slot[i], C - 1)
     _, xi, yi, vxi, vyi = _motion(s, g, i, t)
     r = 0.5 * g.contact[2 if i >= g.N else 0]
-    floor = yi < 0.5 * g.L
-    slots[ci, si, 0], slots[ci, si, 1] = xi, r if floor else g.L - r
+    floor = yi < 0.5 * g.H
+    slots[ci, si, 0], slots[ci, si, 1] = xi, r if floor else g.H - r
     slots[ci, si, 2], slots[ci, si, 3] = vxi, abs(vyi) if floor else -abs(vyi)
     slots[ci, si, 4] = max(t, slots[ci, si, 4])
     s.count[i] += 1
@@ -422,16 +424,17 @@ def _sums(s, g, t):
 def _profile(s, g, t, centres, width, out):
     """:func:`.kernels.profile` of the particles ``centres`` at time t into ``out``, from
     the cells within reach of the last bin only (all cells, each once, if they span the box)."""
-    G, slots, bins = g.G, s.slots, out.shape[1]
-    reach = int(np.ceil(bins * width / g.a)) + 1  # a particle may stray a little out of its cell
-    span = min(2 * reach + 1, G)
+    G, Gy, slots, bins = g.G, g.Gy, s.slots, out.shape[1]
+    # a particle may stray a little out of its cell
+    reach = int(np.ceil(bins * width / min(g.a, g.ay))) + 1
+    span, span_y = min(2 * reach + 1, G), min(2 * reach + 1, Gy)
     for c in centres:
         cc, xc, yc, _, _ = _motion(s, g, c, t)
         x0 = cc % G - (reach if span < G else 0)
-        y0 = cc // G - (reach if span < G else 0)
-        for ey in range(span):
+        y0 = cc // G - (reach if span_y < Gy else 0)
+        for ey in range(span_y):
             for ex in range(span):
-                nc = (x0 + ex) % G + G * ((y0 + ey) % G)
+                nc = (x0 + ex) % G + G * ((y0 + ey) % Gy)
                 for m in range(s.used[nc]):
                     j = s.members[nc, m]
                     if j < 0 or j >= g.N or j == c:
@@ -452,7 +455,7 @@ def _profile(s, g, t, centres, width, out):
 @_jit
 def _column(s, g, t, out):
     """Between walls, at time t: the histogram in y into ``out`` (5, bins: gas and tracer
-    counts, their Σ v², the gas's Σ v⁴, :data:`.state.COLUMN_FIELDS`; bins of height L/bins)
+    counts, their Σ v², the gas's Σ v⁴, :data:`.state.COLUMN_FIELDS`; bins of height H/bins)
     and the running sums of :func:`_moments` afresh (speeds change in flight), in one pass
     over the occupied slots in memory order."""
     slots, bins, grav = s.slots, out.shape[1], g.grav
@@ -465,7 +468,7 @@ def _column(s, g, t, out):
             dt, vy = t - slots[c, m, 4], slots[c, m, 3]
             y = _fall(slots[c, m, 1], vy, dt, grav)
             vx, vy = slots[c, m, 2], _fall_speed(vy, dt, grav)
-            b = min(max(int(y / g.L * bins), 0), bins - 1)
+            b = min(max(int(y / g.H * bins), 0), bins - 1)
             v2 = vx * vx + vy * vy
             _moments(s, g, p, v2, 0.0)
             if p < g.N:
@@ -539,8 +542,8 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, column, origins, cen
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, walls, gravity,
-              dt_sample, max_events, rt, means, cloud, column, origins, centres,
+def _replicas(a, N, G, box, cell, Gy, height, cell_y, nbr, contact, alphas, deltas, mass_ratio,
+              walls, gravity, dt_sample, max_events, rt, means, cloud, column, origins, centres,
               width):  # fmt: skip
     """:func:`_replica` for each replica of the batch ``a`` (a :class:`Replica` of arrays with a
     leading replica axis), in parallel threads."""
@@ -554,6 +557,9 @@ def _replicas(a, N, G, box, cell, nbr, contact, alphas, deltas, mass_ratio, wall
             G,
             box[r],
             cell[r],
+            Gy,
+            height[r],
+            cell_y[r],
             nbr,
             contact[r],
             alphas[r],
@@ -602,10 +608,11 @@ def _run(s, config, n_samples):
     cloud = np.zeros((R, n_samples, 2, 2, config.cloud_bins), dtype)
     column = np.zeros((R, n_samples, 5, config.column_bins), dtype)
     origins = config.is_origin(s.tick.astype(np.int64)[:, None] + np.arange(n_samples))
-    _replicas(work, config.particles, config.grid, m.box, m.cell, neighbours(config.grid),
-              m.contact, m.alpha_pair, m.delta_pair, m.mass_ratio, config.walls, m.gravity,
-              m.dt_sample, config.max_events, rt, means, cloud, column, origins,
-              cloud_centres(config), config.cloud_width)  # fmt: skip
+    _replicas(work, config.particles, config.grid, m.box, m.cell, config.grid_y, m.height,
+              m.cell_y, neighbours(config.grid, config.grid_y), m.contact, m.alpha_pair,
+              m.delta_pair, m.mass_ratio, config.walls, m.gravity, m.dt_sample,
+              config.max_events, rt, means, cloud, column, origins, cloud_centres(config),
+              config.cloud_width)  # fmt: skip
     out = {f: tally[:, i].astype(np.int32) for i, f in enumerate(_TALLY + _HEALTH)}
     return out, scalars, rt, means, cloud, column if config.walls else None
 

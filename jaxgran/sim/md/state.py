@@ -26,7 +26,8 @@ class Config(LagGrid):
 
     particles: int = 4000  # gas disks N
     tracers: int = 4
-    grid: int = 3  # cells per side
+    grid: int = 3  # cells along x
+    grid_y: int = 3  # and along y (= grid in the periodic box, which is square)
     capacity: int = 8  # slots per cell
     block: int = 64
     samples_per_collision: int = 10
@@ -34,14 +35,20 @@ class Config(LagGrid):
     cloud_bins: int = 48  # radial bins of the profiles around tracers and gas particles
     cloud_width: float = 0.25  # their width, in σ
     cloud_centres: int = 4  # gas particles 0, 1, … whose surroundings are the reference
-    walls: bool = False  # the box in y: periodic, or closed by hard walls at y = 0 and y = L
+    walls: bool = False  # the box in y: periodic, or closed by hard walls at y = 0 and y = H
     gravity: float = 0.0  # G = m g σ/T_HSS along −y (walls only): σ/G is the scale height
     column_bins: int = 0  # bins in y of the profiles between walls (Column; 0: none)
     column_blocks: int = 16  # time blocks of the profiles (a power of 2)
+    height: float | None = None  # H between walls (σ; None: the square box, H = L)
+    lattice: tuple = ()  # sites of the starting lattice along x and y (init; () : square)
 
     @property
     def total(self):
         return self.particles + self.tracers
+
+    @property
+    def cells(self):
+        return self.grid * self.grid_y
 
     @property
     def blocks(self):
@@ -55,8 +62,10 @@ class Model:
 
     mass_ratio: jax.Array
     delta: jax.Array
-    box: jax.Array  # L
+    box: jax.Array  # L, the side along x (periodic)
     cell: jax.Array  # a = L/grid
+    height: jax.Array  # H, the side along y (= L in the periodic box)
+    cell_y: jax.Array  # a_y = H/grid_y (= a in the periodic box)
     n_sigma2: jax.Array
     tau: jax.Array  # mean free time at T = 1/2
     contact: jax.Array  # (3,) contact distances of gas-gas, tracer-gas, tracer-tracer pairs
@@ -72,11 +81,11 @@ class Particles:
     """Where the particles are: their rows in the cell slots (so that a prediction reads 9
     contiguous blocks), each particle's cell and slot, box crossings and collision counter."""
 
-    slots: jax.Array  # (grid², capacity, 5): x, y, vx, vy, t_ref of the particle in each slot
-    members: jax.Array  # (grid², capacity) particle ids, -1 empty
+    slots: jax.Array  # (cells, capacity, 5): x, y, vx, vy, t_ref of the particle in each slot
+    members: jax.Array  # (cells, capacity) particle ids, -1 empty
     cell: jax.Array  # (P,) the particle's cell
     slot: jax.Array  # (P,) and slot in it
-    image: jax.Array  # (P, 2) box crossings: unwrapped position = r + L image
+    image: jax.Array  # (P, 2) box crossings: unwrapped position = r + (L, H) image
     count: jax.Array  # (P,) collisions suffered
 
 
@@ -209,6 +218,23 @@ def _contacts(size_ratio, tracers):
     return float(np.max(pairs)), float(np.min(pairs))
 
 
+def box_sides(n_sigma2, particles, height=None):
+    """The box's sides (L, H) at gas density ``n_sigma2``: the square L = H = √(N/n), or
+    between walls of ``height`` H, L = N/(nH) (NumPy or JAX arrays alike)."""
+    if height is None:
+        L = (particles / n_sigma2) ** 0.5
+        return L, L
+    return particles / (n_sigma2 * height), height + 0 * n_sigma2
+
+
+def _lattice(total, aspect):
+    """Sites (along x, along y) of a lattice of about square cells on a box of sides in the
+    ratio ``aspect`` = L/H, at least ``total`` of them: ⌈√(P L/H)⌉ × ⌈√(P H/L)⌉ (for the
+    square, ⌈√P⌉ per side)."""
+    x = math.ceil(math.sqrt(total * aspect) * (1 - 1e-12))
+    return x, max(math.ceil(math.sqrt(total / aspect) * (1 - 1e-12)), -(-total // x))
+
+
 def make_config(
     p: Params,
     *,
@@ -228,15 +254,18 @@ def make_config(
     walls=None,
     column_width=1.0,
     column_blocks=16,
+    height=None,
 ) -> Config:
     """A :class:`Config` able to run every parameter point of ``p`` (fields may be arrays of
     points). Cells: the most per side with side a ≥ max(largest contact distance,
     √(occupancy/n)); ``capacity`` slots per cell (default: the fewer of the hard-core bound
     ⌈√2 a/σ_min⌉² and mean + 8√mean + 4). ``gravity`` G = m g σ/T_HSS > 0 (along −y) closes
-    the box in y with hard elastic walls at y = 0 and y = L (``walls``: walls without gravity
-    with ``walls=True``; default: walls if there is gravity); x stays periodic. The profiles
-    in y (:class:`Column`) then have bins of about ``column_width`` σ and ``column_blocks``
-    time blocks (a power of 2)."""
+    the box in y with hard elastic walls at y = 0 and y = H (``walls``: walls without gravity
+    with ``walls=True``; default: walls if there is gravity); x stays periodic. The box is a
+    square of side L = √(N/n), or between walls of ``height`` H (σ) and width L = N/(nH).
+    The profiles in y (:class:`Column`) then have bins of about ``column_width`` σ and
+    ``column_blocks`` time blocks (a power of 2). The disks start on a lattice of about
+    square cells (:func:`init`)."""
     p = check_params(p)
     require(p.phi, lambda x, xp: x > 0, "the MD needs a density n sigma^2 > 0 (phi > 0)")
     if particles < 2:
@@ -260,30 +289,40 @@ def make_config(
             f"column_width must be > 0 and column_blocks a power of 2 >= 2, got {column_width} "
             f"and {column_blocks}"
         )
+    if height is not None and not (walls and np.isfinite(height) and height > 0):
+        raise ValueError(
+            f"height must be a finite H > 0 (sigma) of a box between walls (gravity or "
+            f"walls=True), got {height!r}" + ("" if walls else " without walls")
+        )
     groups = default_groups(tracers) if groups is None else groups
     if tracers % groups:
         raise ValueError(f"tracers must be a multiple of groups={groups}, got {tracers}")
     n = np.asarray(gas.reduced_density(p.phi), float)
-    box = np.sqrt(particles / n)
+    box, H = box_sides(n, particles, height)
     # between walls, a lone tracer needs its own diameter in the lattice start (init)
     smax, smin = _contacts(p.size_ratio, 2 if walls else tracers)
     total = particles + tracers
-    side = math.ceil(math.sqrt(total))
-    if np.any(box / side < smax):
-        n_max = particles / (side * smax) ** 2
+    lattice = _lattice(total, float(np.exp(np.mean(np.log(box / H)))))
+    if np.any(box / lattice[0] < smax) or np.any(H / lattice[1] < smax):
+        n_max = particles / (total * smax**2)
         raise ValueError(
             f"density too high: {total} disks of contact distance up to {smax:g} do not fit "
-            f"the starting square lattice of the box; n sigma^2 must be <= {n_max:.4g} here, "
-            f"got {float(np.max(n)):.4g}"
+            f"the starting lattice of the box ({lattice[0]} x {lattice[1]} sites); n sigma^2 "
+            f"must be <= about {n_max:.4g} here, got {float(np.max(n)):.4g}"
         )
-    grid = int(np.min(np.floor(box / np.maximum(smax, np.sqrt(occupancy / n)))))
-    if grid < 3:
+    side = np.maximum(smax, np.sqrt(occupancy / n))
+    grid, grid_y = int(np.min(np.floor(box / side))), int(np.min(np.floor(H / side)))
+    if min(grid, grid_y) < 3:
         raise ValueError(
-            f"box too small for a cell list: side L = {float(np.min(box)):.4g} must hold 3 "
-            f"cells of side >= {smax:g}; use more particles"
+            f"box too small for a cell list: its sides L = {float(np.min(box)):.4g} and "
+            f"H = {float(np.min(H)):.4g} must each hold 3 cells of side >= {smax:g}; use more "
+            f"particles" + ("" if height is None else " or another height")
         )
-    a = float(np.max(box)) / grid
-    mean = total / grid**2
+    a = max(float(np.max(box)) / grid, float(np.max(H)) / grid_y)
+    mean = total / (grid * grid_y)
+    if gravity is not None:  # the bottom row holds more: the ideal barometric bound
+        GH = gravity * float(np.max(H))
+        mean *= GH / -math.expm1(-GH)
     hard = math.ceil(math.sqrt(2.0) * a / smin * (1 + 1e-9)) ** 2
     if capacity is None:
         capacity = int(min(hard, math.ceil(mean + 8.0 * math.sqrt(mean) + 4.0)))
@@ -296,6 +335,9 @@ def make_config(
         particles=particles,
         tracers=tracers,
         grid=grid,
+        grid_y=grid_y,
+        lattice=lattice,
+        height=None if height is None else float(height),
         capacity=int(capacity),
         block=max(8, 2 ** round(math.log2(math.sqrt(total)))),
         samples_per_collision=int(samples_per_collision),
@@ -304,7 +346,7 @@ def make_config(
         cloud_centres=int(cloud_centres),
         walls=walls,
         gravity=float(gravity or 0.0),
-        column_bins=int(math.ceil(float(np.max(box)) / column_width)) if walls else 0,
+        column_bins=int(math.ceil(float(np.max(H)) / column_width)) if walls else 0,
         column_blocks=int(column_blocks),
     )
 
@@ -313,7 +355,7 @@ def model(p: Params, config: Config) -> Model:
     """The constants of the simulation at parameter point ``p`` (traceable)."""
     p = p.resolved()
     n = jnp.asarray(gas.reduced_density(p.phi), float)  # n sigma^2, Eq. (1.14)
-    box = jnp.sqrt(config.particles / n)
+    box, height = box_sides(n, config.particles, config.height)
     tau = jnp.asarray(mean_free_time(p.phi), n.dtype)  # an array leaf, as the engines expect
     ds = gas.delta_star(p.alpha)
     w = jnp.asarray(p.size_ratio, float)
@@ -322,6 +364,8 @@ def model(p: Params, config: Config) -> Model:
         delta=ds,
         box=box,
         cell=box / config.grid,
+        height=height,
+        cell_y=height / config.grid_y,
         n_sigma2=n,
         tau=tau,
         contact=jnp.stack([jnp.ones_like(w), 0.5 * (1.0 + w), w]),
@@ -338,23 +382,48 @@ def _masses(m: Model, config: Config):
     )
 
 
+def _settled_sites(p: Params, config: Config, gamma0, y, key):
+    """In gravity, the lattice sites (at heights ``y``) of the gas and then the tracers, drawn
+    without replacement (Gumbel top-k) with the weights of the predicted profiles: the gas's
+    n ∝ exp(−G y/ξ), ξ = p* + φ∂p*/∂φ at the mean φ (Eq. 6.2.2 with ∇T = 0), the tracers'
+    n0 ∝ n^s with s = −D*/D0* (first Sonine, Eq. 6.2.1 with j0 = 0). Where the gas's profile
+    asks for more sites than a row has, the row fills: the gas settles in a few sound
+    crossings, and the tracers, which start close to their profile, need not diffuse across
+    the column."""
+    from ... import transport
+
+    h = config.gravity * y / gas.dp_dn(p.alpha, p.phi)
+    s = -transport.D(p, gamma0) / transport.D0(p, gamma0)
+    k_t, k_g = jax.random.split(key)
+    tracers = jax.lax.top_k(jax.random.gumbel(k_t, y.shape) - s * h, config.tracers)[1]
+    weight = (jax.random.gumbel(k_g, y.shape) - h).at[tracers].set(-jnp.inf)
+    return jnp.concatenate([jax.lax.top_k(weight, config.particles)[1], tracers])
+
+
 def init(p: Params, config: Config, key) -> State:
-    """Disks on randomly chosen sites of a square lattice, each shifted at random by less
-    than half the room left between contact distance and spacing (so no overlap); gas
-    velocities at the HSS temperature T = 1/2 of Eq. (1.17), tracers at γ0 T (Eq. 2.6.2),
-    then the centre-of-mass velocity removed (zero total momentum). Traceable."""
+    """Disks on randomly chosen sites of a lattice of about square cells
+    (``Config.lattice``), each shifted at random by less than half the room left between
+    contact distance and spacing (so no overlap); in gravity the sites are drawn from the
+    predicted profiles (:func:`_settled_sites`); gas velocities at the HSS temperature
+    T = 1/2 of Eq. (1.17), tracers at γ0 T (Eq. 2.6.2), then the centre-of-mass velocity
+    removed (zero total momentum). Traceable."""
     m = model(p, config)
     N, N0, P = config.particles, config.tracers, config.total
     side = math.ceil(math.sqrt(P))
+    cols, rows = config.lattice or (side, side)
     k_site, k_shift, k_gas, k_tr = jax.random.split(key, 4)
-    sites = jax.random.permutation(k_site, side * side)[:P]
-    spacing = m.box / side
+    g0 = tracer.gamma0(p)
+    if config.gravity:
+        sites = _settled_sites(p, config, g0, (jnp.arange(cols * rows) // cols + 0.5)
+                               * (m.height / rows), k_site)  # fmt: skip
+    else:
+        sites = jax.random.permutation(k_site, cols * rows)[:P]
+    spacing = jnp.stack([m.box / cols, m.height / rows])
     smax = jnp.max(m.contact if N0 > 1 or config.walls else m.contact[:2])
     room = 0.499 * (spacing - smax)
     shift = jax.random.uniform(k_shift, (P, 2), minval=-1.0, maxval=1.0) * room
-    r = (jnp.stack([sites % side, sites // side], axis=-1) + 0.5) * spacing + shift
+    r = (jnp.stack([sites % cols, sites // cols], axis=-1) + 0.5) * spacing + shift
     v_gas = jax.random.normal(k_gas, (N, 2)) * math.sqrt(0.5)
-    g0 = tracer.gamma0(p)
     v_tr = jax.random.normal(k_tr, (N0, 2)) * jnp.sqrt(0.5 * g0 / m.mass_ratio)
     v = jnp.concatenate([v_gas, v_tr])
     mass = _masses(m, config)
@@ -370,14 +439,15 @@ def from_positions(p: Params, config: Config, r, v) -> State:
     if gap < -1e-9:
         raise ValueError(f"disks overlap: the closest pair is {-gap:.3g} inside contact")
     if config.walls and float(wall_gap(state, config)) < -1e-9:
-        raise ValueError("a disk crosses a wall: every y must be in [r, L - r], r its radius")
+        raise ValueError("a disk crosses a wall: every y must be in [r, H - r], r its radius")
     return state
 
 
 def _build(m: Model, config: Config, r, v) -> State:
     G, C, P = config.grid, config.capacity, config.total
-    r = jnp.mod(r, m.box)
-    cxy = jnp.clip(jnp.floor(r / m.cell).astype(jnp.int32), 0, G - 1)
+    r = jnp.mod(r, jnp.stack([m.box, m.height]))
+    top = jnp.array([G - 1, config.grid_y - 1])
+    cxy = jnp.clip(jnp.floor(r / jnp.stack([m.cell, m.cell_y])).astype(jnp.int32), 0, top)
     cell = cxy[:, 0] + G * cxy[:, 1]
     order = jnp.argsort(cell, stable=True)
     sorted_cell = cell[order]
@@ -388,8 +458,8 @@ def _build(m: Model, config: Config, r, v) -> State:
     rows = jnp.concatenate([r, v, jnp.zeros((P, 1), r.dtype)], axis=1)
     zero_i = jnp.zeros(P, jnp.int32)
     particles = Particles(
-        slots=jnp.zeros((G * G, C, 5), r.dtype).at[cell, slot].set(rows, mode="drop"),
-        members=jnp.full((G * G, C), -1, jnp.int32).at[cell, slot].set(ids, mode="drop"),
+        slots=jnp.zeros((config.cells, C, 5), r.dtype).at[cell, slot].set(rows, mode="drop"),
+        members=jnp.full((config.cells, C), -1, jnp.int32).at[cell, slot].set(ids, mode="drop"),
         cell=cell,
         slot=slot,
         image=jnp.zeros((P, 2), jnp.int32),
@@ -459,10 +529,10 @@ def radii(m: Model, config: Config):
 
 
 def wall_gap(s: State, config: Config):
-    """min over disks of their distance to the walls, y − r and L − r − y, at the state's clock
+    """min over disks of their distance to the walls, y − r and H − r − y, at the state's clock
     (between walls only); negative means a disk inside a wall."""
     y, r = positions(s)[:, 1], radii(s.model, config)
-    return jnp.min(jnp.minimum(y - r, s.model.box - r - y))
+    return jnp.min(jnp.minimum(y - r, s.model.height - r - y))
 
 
 def check_state(s: State, points: Params, config: Config, done, start):
@@ -479,7 +549,8 @@ def check_state(s: State, points: Params, config: Config, done, start):
     check_model(s.model, points, config, model)
     s = flatten_batch(s, s.time.shape, np.asarray)
     p, ev, B = s.particles, s.events, s.time.shape[0]
-    expect((p.cell >= 0) & (p.cell < G * G), f"a particle's cell is outside [0, {G * G})")
+    cells = config.cells
+    expect((p.cell >= 0) & (p.cell < cells), f"a particle's cell is outside [0, {cells})")
     expect((p.slot >= 0) & (p.slot < C), f"a particle's slot is outside [0, {C})")
     expect((p.members >= -1) & (p.members < P), f"a cell member is outside [-1, {P})")
     expect(np.sum(p.members >= 0, axis=(1, 2)) == P, f"the cells do not hold {P} particles")
@@ -488,18 +559,17 @@ def check_state(s: State, points: Params, config: Config, done, start):
     expect(np.isfinite(p.slots), "a position or velocity is not finite")
     r = p.slots[rows, p.cell, p.slot]
     expect(r[..., 4] == 0, "the state is not synchronised (a particle's t_ref is not 0)")
-    a = s.model.cell[:, None]
-    tol = 1e-9 * a
-    for axis, index in ((0, p.cell % G), (1, p.cell // G)):
-        x = r[..., axis]
+    for axis, index, a in ((0, p.cell % G, s.model.cell), (1, p.cell // G, s.model.cell_y)):
+        x, a = r[..., axis], a[:, None]
+        tol = 1e-9 * a
         expect(
             (x >= index * a - tol) & (x <= (index + 1) * a + tol), "a particle is outside its cell"
         )
     if config.walls:
         radius = 0.5 * np.where(batch >= config.particles, s.model.contact[:, 2:3],
                                 s.model.contact[:, :1])  # fmt: skip
-        y, L = r[..., 1], s.model.box[:, None]
-        expect((y >= radius - tol) & (y <= L - radius + tol), "a disk is outside the walls")
+        y, H = r[..., 1], s.model.height[:, None]
+        expect((y >= radius - tol) & (y <= H - radius + tol), "a disk is outside the walls")
         expect(p.image[..., 1] == 0, "a disk has crossed a wall")
     expect(p.count >= 0, "a collision counter is negative")
     expect(np.isfinite(s.clock) & (s.clock <= 0), "the clock is not at or before 0")
