@@ -1,11 +1,12 @@
 """Event-driven molecular dynamics of Δ-model hard disks (Sec. 6).
 
-N gas disks (σ = m = 1) and N0 tracers (σ0 = ω, m0 = μ) in a periodic square box of side
-L = √(N/n) (n σ² the gas density; between walls, a box of any height H, L = N/(nH)), moving freely between collisions. Units and energy scale as
-in the DSMC: Δ = Δ*(α) of Eq. (1.17), so the predicted HSS temperature is T = 1/2 (v0 = 1),
-and Δ0 = λΔ. Gas pairs collide by Eqs. (1.1)–(1.2), tracer–gas pairs by
-Eqs. (2.2.1bis)–(2.2.2bis) (the gas partner recoils: this is the real dynamics), and two tracers
-by Eqs. (1.1)–(1.2) with α0, Δ0 (rare for N0 ≪ N; not in the theory).
+N gas disks (σ = m = 1) and N0 tracers (σ0 = ω, m0 = μ) in a periodic square box of side L =
+√(N/n) (n σ² the gas density; between walls, a box of any height H, L = N/(nH)), moving freely
+between collisions. Units and energy scale as in the DSMC: Δ = Δ*(α) of Eq. (1.17), so the
+predicted HSS temperature is T = 1/2 (v0 = 1), and Δ0 = λΔ. Gas pairs collide by Eqs.
+(1.1)–(1.2), tracer–gas pairs by Eqs. (2.2.1bis)–(2.2.2bis) (the gas partner recoils: this is
+the real dynamics), and two tracers by Eqs. (1.1)–(1.2) with α0, Δ0 (rare for N0 ≪ N; not in the
+theory).
 
 Exactly event-driven, on fixed-size arrays. Every particle keeps its position at its own
 last event time (a "delayed state"), its velocity, a collision counter and its one earliest
@@ -39,11 +40,11 @@ round-off, which a test checks event for event; only their stored predictions ma
 (:mod:`.numba_engine` keeps earliest collisions across crossings). A physics change goes into
 both pieces of the same name, or the test fails.
 
-In gravity (``run(gravity=G)``, G = m g σ/T_HSS along −y) the box is closed in y by hard
-elastic walls at y = 0 and y = H (x stays periodic; ``height`` H, default L), and only the numba engine runs it: the
-relative motion of a pair stays straight, so pair prediction is unchanged; flights, crossings
-in y and wall hits become parabolas and quadratics (:mod:`.geometry`). Energy is then kinetic
-plus potential, and the profiles in y (:func:`column_profiles`) are the measurement.
+In gravity (``run(gravity=G)``, G = m g σ/T_HSS along −y) the box is closed in y by hard elastic
+walls at y = 0 and y = H (x stays periodic; ``height`` H, default L), and only the numba engine
+runs it: the relative motion of a pair stays straight, so pair prediction is unchanged; flights,
+crossings in y and wall hits become parabolas and quadratics (:mod:`.geometry`). Energy is then
+kinetic plus potential, and the profiles in y (:func:`column_profiles`) are the measurement.
 
 Particle data (x, y, vx, vy, t_ref) live in the cell slots, so that a prediction reads 9
 contiguous blocks; :func:`per_particle` and :func:`positions` give per-particle arrays. The
@@ -161,13 +162,13 @@ def cloud_profiles(s: State, config: Config) -> dict:
 
 
 def column_profiles(s: State, config: Config, part=None) -> dict:
-    """The profiles in y between walls (:class:`.state.Column`), time-averaged over the
-    samples and the replicas, at the bin centres ``y`` (σ) of bins of height w = H/bins:
-    the number densities of the gas ``n`` and of the tracers ``n0`` (particles per σ² in the
-    bin, L w of area, L the box's width), the temperatures ``T`` = m⟨v²⟩/d and ``T0`` = m0⟨v0²⟩/d (d = 2, the lab
-    frame), the gas kurtosis ``a2`` = ⟨v⁴⟩/(2⟨v²⟩²) − 1 and the local solid fraction of all
-    disks ``phi`` = π(n + n0 ω²)/4. Each has its standard error (``_err``) over the full time
-    blocks of every replica as independent samples (:func:`standard_error`): the time
+    """The profiles in y between walls (:class:`.state.Column`), time-averaged over the samples
+    and the replicas, at the bin centres ``y`` (σ) of bins of height w = H/bins: the number
+    densities of the gas ``n`` and of the tracers ``n0`` (particles per σ² in the bin, L w of
+    area, L the box's width), the temperatures ``T`` = m⟨v²⟩/d and ``T0`` = m0⟨v0²⟩/d (d = 2,
+    the lab frame), the gas kurtosis ``a2`` = ⟨v⁴⟩/(2⟨v²⟩²) − 1 and the local solid fraction of
+    all disks ``phi`` = π(n + n0 ω²)/4. Each has its standard error (``_err``) over the full
+    time blocks of every replica as independent samples (:func:`standard_error`): the time
     blocks are ``column_blocks`` consecutive ones, or half as many after a merge, so the error
     holds the correlations in time shorter than a block. T, T0 and a2 are ratios of the
     pooled sums, their errors the spread of the per-block ratios; NaN where a bin is empty in

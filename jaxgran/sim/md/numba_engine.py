@@ -97,8 +97,7 @@ Replica = namedtuple(
 )
 # G, L, a: the cells, side and cell side along x; Gy, H, ay along y (= G, L, a in the
 # periodic box); walls: Config.walls (then the y separation is not imaged); grav: Model.gravity
-Geometry = namedtuple("Geometry",
-                      "N G L a Gy H ay nbr contact alphas deltas mass_ratio walls grav")
+Geometry = namedtuple("Geometry", "N G L a Gy H ay nbr contact alphas deltas mass_ratio walls grav")
 
 
 @_inline
