@@ -244,6 +244,8 @@ _RUN_OPTIONS = {
     "kick": ("options", "kick"),
     "samples_per_collision": ("options", "samples_per_collision"),
     "engine": ("options", "engine"),
+    "gravity": ("options", "gravity"),
+    "height": ("options", "height"),
 }
 
 
@@ -280,12 +282,12 @@ def _from_checkpoint(args, simulator):
     return phi
 
 
-def _simulate(args, module, label, **options):
+def _simulate(args, module, label, simulator=None, **options):
     from .checks import check
     from .gas import reduced_density, solid_fraction
 
     if args.resume is not None:
-        phi = _from_checkpoint(args, module.__name__.rsplit(".", 1)[-1])
+        phi = _from_checkpoint(args, simulator or module.__name__.rsplit(".", 1)[-1])
         args.density = float(reduced_density(phi))
         args.checkpoint = args.checkpoint or args.resume  # a resumed run keeps saving there
     else:
@@ -346,6 +348,28 @@ def _md(args):
     from .sim import md
 
     _simulate(args, md, "MD", samples_per_collision=None, engine=None)
+
+
+def _segregation(args):
+    from .sim import column
+
+    if args.resume is None and args.gravity is None:
+        raise ValueError("the option --gravity is required (or --resume FILE)")
+    _simulate(args, column, "Segregation (MD in gravity)", simulator="md",
+              samples_per_collision=None, gravity=None, height=None, wall=None)  # fmt: skip
+
+
+def _positive(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
+        return value
+
+    return parse
 
 
 def _assignment(text):
@@ -592,6 +616,23 @@ def build_parser():
     )
     _add_engine(mdp, "event loop", "both process the same events")
     mdp.set_defaults(run=_noted(_md))
+
+    segp = sub.add_parser(
+        "segregation",
+        help="MD in gravity between walls: the tracers' profile, s = d ln n0/d ln n, BNE/RBNE",
+    )
+    _add_simulation(segp, tracers=40, density_required=True)
+    segp.add_argument("--gravity", type=_positive("--gravity"), default=None, metavar="G",
+                      help="G = m g sigma / T_HSS (required): sigma/G is the gas's scale height "
+                      "at the predicted temperature")  # fmt: skip
+    segp.add_argument("--height", type=_positive("--height"), default=None, metavar="H",
+                      help="the walls' distance in sigma (default: a square box, "
+                      "H = sqrt(N / density)); --density is the mean over the box")  # fmt: skip
+    segp.add_argument("--wall", type=float, default=3.0, metavar="SIGMAS",
+                      help="the wall layers left out of the fit, in sigma (default 3)")  # fmt: skip
+    segp.add_argument("--samples-per-collision", type=int, default=10,
+                      help="profile samples per mean free time (default 10)")  # fmt: skip
+    segp.set_defaults(run=_noted(_segregation), engine=None)
 
     from .params import FIELDS
     from .theory import KEYS

@@ -161,7 +161,7 @@ def cloud_profiles(s: State, config: Config) -> dict:
     return out
 
 
-def column_profiles(s: State, config: Config, part=None) -> dict:
+def column_profiles(s: State, config: Config) -> dict:
     """The profiles in y between walls (:class:`.state.Column`), time-averaged over the samples
     and the replicas, at the bin centres ``y`` (σ) of bins of height w = H/bins: the number
     densities of the gas ``n`` and of the tracers ``n0`` (particles per σ² in the bin, L w of
@@ -172,9 +172,7 @@ def column_profiles(s: State, config: Config, part=None) -> dict:
     blocks are ``column_blocks`` consecutive ones, or half as many after a merge, so the error
     holds the correlations in time shorter than a block. T, T0 and a2 are ratios of the
     pooled sums, their errors the spread of the per-block ratios; NaN where a bin is empty in
-    some block. Keys ``column_y``, ``column_n``, … and each with ``_err`` but ``y``.
-    ``part`` = (k, parts): the k-th of ``parts`` equal runs of the full blocks only (to see
-    whether the profiles still drift)."""
+    some block. Keys ``column_y``, ``column_n``, … and each with ``_err`` but ``y``."""
     c = jax.device_get(s.column)
     K, bins = config.column_blocks, config.column_bins
     sums = np.asarray(c.sums, float).reshape(-1, K, 5, bins)
@@ -194,10 +192,6 @@ def column_profiles(s: State, config: Config, part=None) -> dict:
                         a2=0.5 * x[..., 4, :] / x[..., 0, :] / v2**2 - 1.0,
                         phi=0.25 * np.pi * (n + n0 * omega**2))  # fmt: skip
 
-    if part is not None:
-        k, parts = part
-        sums = sums[:, k * full // parts : (k + 1) * full // parts]
-        samples, full = length * sums.shape[1], sums.shape[1]
     total = fields(sums.sum(axis=(0, 1)), samples * sums.shape[0])
     blocks = fields(sums[:, :full].reshape(-1, 5, bins), length)
     out = dict(column_y=(np.arange(bins) + 0.5) * w)

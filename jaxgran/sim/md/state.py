@@ -303,6 +303,9 @@ def make_config(
     smax, smin = _contacts(p.size_ratio, 2 if walls else tracers)
     total = particles + tracers
     lattice = _lattice(total, float(np.exp(np.mean(np.log(box / H)))))
+    if gravity is not None:  # as fine as the disks allow: room to draw profiles (init)
+        fine = (int(np.min(box) / (1.05 * smax)), int(np.min(H) / (1.05 * smax)))
+        lattice = fine if fine[0] * fine[1] >= total else lattice
     if np.any(box / lattice[0] < smax) or np.any(H / lattice[1] < smax):
         n_max = particles / (total * smax**2)
         raise ValueError(
