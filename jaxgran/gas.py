@@ -110,19 +110,25 @@ def dpressure_dphi(alpha, phi):
     return derivative(lambda x: pressure(alpha, delta_star(alpha), x), phi)
 
 
+def _hss(alpha, ds):
+    """Δ*: the given value, or Eq. (1.17)'s at α when None."""
+    return delta_star(alpha) if ds is None else jnp.asarray(ds)
+
+
 @checked
-def dp_dn(alpha, phi):
+def dp_dn(alpha, phi, delta_star=None):
     """ξ = (1/T)(∂p/∂n) at fixed T and Δ = p* + φ ∂p*/∂φ (Sec. 7), by autodiff of
-    p = nT p* along n → s n."""
-    ds = delta_star(alpha)
+    p = nT p* along n → s n; at the HSS Δ* of Eq. (1.17) unless ``delta_star`` is given."""
+    ds = _hss(alpha, delta_star)
     return derivative(lambda s: s * pressure(alpha, ds, s * phi), jnp.ones_like(ds))
 
 
 @checked
-def dp_dT(alpha, phi):
+def dp_dT(alpha, phi, delta_star=None):
     """(1/n)(∂p/∂T) at fixed n and Δ = p* − ½Δ*∂p*/∂Δ* (the combination in Eqs. 4.8 and
-    6.3), by autodiff of p = nT p* along T → sT, under which Δ* → Δ*/√s."""
-    ds = delta_star(alpha)
+    6.3), by autodiff of p = nT p* along T → sT, under which Δ* → Δ*/√s; at the HSS Δ* of
+    Eq. (1.17) unless ``delta_star`` is given."""
+    ds = _hss(alpha, delta_star)
     return derivative(lambda s: s * pressure(alpha, ds / jnp.sqrt(s), phi), jnp.ones_like(ds))
 
 

@@ -1,49 +1,81 @@
-"""The gas's own Navier–Stokes heat flux in the dilute limit (d = 2): the kinetic thermal
-conductivity κ* and the coefficient μ* of q = −κ∇T − μ∇n, beyond first Sonine, with the
-non-Maxwellian HSS f^(0) of :mod:`jaxgran.sonine`.
+"""The gas's own Navier–Stokes heat flux (d = 2) at the Enskog level: the thermal conductivity
+κ* = κ_k* + κ_c* and the coefficient μ* = μ_k* + μ_c* of q = −κ∇T − μ∇n (kinetic and
+collisional-transfer parts), beyond first Sonine, with the non-Maxwellian HSS f^(0) of
+:mod:`jaxgran.sonine`, at any solid fraction φ (φ = 0: the dilute gas).
 
-The first-order Chapman–Enskog distribution (Eq. 2.22) is f^(1) = 𝓐·∇ln T + 𝓒·∇ln n + …;
-at φ → 0 (no collisional transfer, χ = 1) the one-component analogues of Eqs. (3.6), (3.9),
-(3.8), (3.11) are, in the HSS (ζ^(0) = 0),
+**Equations.** Write f^(1) = 𝓐·∇ln T + 𝓒·∇ln n + … (Eq. 2.22). Expanding the Enskog
+operator (Eq. 1.9) to first order, f(r + σ, v2) → f + σσ̂·∇f and χ at the pair's midpoint
+(its gradient gives the ½φ∂_φ ln χ below), gives the one-component analogues of Eqs. (3.6),
+(3.8), (3.9), (3.11); in the HSS (ζ^(0) = 0)
 
-    (𝓛 + ½νΔ*dζ*/dΔ*) 𝓐 = 𝐀 = −V T∂_T f^(0) − (p/ρ)(1 + T∂_T ln p*) ∂f^(0)/∂V,
-     𝓛 𝓒 = 𝐂 = −V n∂_n f^(0) − m⁻¹(∂p/∂n) ∂f^(0)/∂V,
+    (𝓛 + ½νΔ*dζ*/dΔ*) 𝓐 = 𝐀 = −V T∂_T f^(0) − (p/ρ)(1 + T∂_T ln p*) ∂f^(0)/∂V − 𝓚[T∂_T f^(0)],
+     𝓛 𝓒 = 𝐂 = −V n∂_n f^(0) − m⁻¹(∂p/∂n) ∂f^(0)/∂V − (1 + ½φ∂_φ ln χ) 𝓚[f^(0)],
 
-with 𝓛X = −J[f^(0), X] − J[X, f^(0)] the linearized Boltzmann operator of the Δ-model.
+with 𝓛X = −χ(J[f^(0), X] + J[X, f^(0)]) the linearized Enskog operator (Eq. 1.9 with χ
+constant) and 𝓚 the gas's collisional-transfer operator, Eq. (2.21) with tracer → gas
+(σ̄ → σ, χ0 → χ, α0 → α, Δ0 → Δ). By parts (Eq. 1.10 with a σ̂), for any test function ψ,
+
+    ∫ψ 𝓚[X] dv1 = −σ²χ ∫dv1 dv2 dσ̂ Θ(σ̂·g)(σ̂·g) σ̂ f^(0)(v1) X(v2) [ψ(v1′) − ψ(v1)].
+
 The ½νΔ*dζ*/dΔ* term is what is left of −ζ^(0)T∂_T𝓐 − ½ζ^(0)(1 − Δ*∂ln ζ*/∂Δ*)𝓐 as
-ζ^(0) → 0 (from ∂_t^(0)∇ln T = −ζ^(0)[½(1 − Δ*∂ln ζ*/∂Δ*)∇ln T + ∇ln n]); the derivative is
-the total one along the slow manifold (:func:`jaxgran.sonine.manifold`'s ``delta_dzeta``).
-The sources come from −(∂_t^(1) + V·∇)f^(0) with the Euler equation ∂_t^(1)U = −∇p/ρ. At
-φ = 0, p* = 1, and with f^(0) = f_M(T)F(c²), F = 1 + Σ_p a_p S_p(c²), c = V/v0,
+ζ^(0) → 0 (the derivative is the total one along the slow manifold,
+:func:`jaxgran.sonine.manifold`'s ``delta_dzeta``, which holds χ); the ζ^(0)(1 + φ∂_φ ln χ)𝓐
+of Eq. (3.8) vanishes there. The streaming sources come from −(∂_t^(1) + V·∇)f^(0) with the
+Euler equation ∂_t^(1)U = −∇p/ρ, p = nTp* (Eq. 1.13.1b, :func:`jaxgran.gas.pressure`):
+(1/n)∂p/∂T = p*(1 + T∂_T ln p*) = p* − ½Δ*∂p*/∂Δ* (:func:`jaxgran.gas.dp_dT`) and
+(1/T)∂p/∂n = ξ = p* + φ∂p*/∂φ (:func:`jaxgran.gas.dp_dn`), both by autodiff at the order-P Δ*;
+n∂_n f^(0) = f^(0), as the HSS shape does not depend on φ (χ scales the homogeneous
+operator). With f^(0) = f_M(T)F(c²), F = 1 + Σ_p a_p S_p(c²), c = V/v0, F′ = dF/dc²,
 
-    𝐀 = V f_M [(2 − c²)F + (c² − 1)F′ − Σ_p (T∂_T a_p) S_p],     T∂_T a_p = −½Δ*∂a_p/∂Δ*,
-    𝐂 = −V f_M F′,
+    T∂_T f^(0) = f_M s_T,   s_T = (c² − 1)F − c²F′ + Σ_p (T∂_T a_p) S_p,   T∂_T a_p = −½Δ*∂a_p/∂Δ*,
+    𝐀_k = V f_M [p_T (F − F′) − s_T],    𝐂_k = V f_M [(ξ − 1)F − ξF′]
 
-(F′ = dF/dc²; the (c² − 1)F′ term is the −(p/ρ)∂f^(0)/∂V that GBS18 omitted, the footnote
-to Eq. 2.22). For a Maxwellian, 𝐂 = 0: μ = 0 at α = 1, and in the paper's approximation.
+(at φ = 0, p_T = ξ = 1: (2 − c²)F + (c² − 1)F′ − Σ(T∂_T a_p)S_p and −F′; the F′ terms are the
+−(p/ρ)∂f^(0)/∂V that GBS18 omitted, the footnote to Eq. 2.22; for a Maxwellian they vanish
+against V L_j^{(1)}, j ≥ 1, so 𝐂 = 𝓚 part only, which vanishes at α = 1: μ = 0).
 
-Galerkin: 𝓐 = f_M V Σ_{k=1..K} (α_k/ν) L_k^{(1)}(c²), tested with V L_j^{(1)}(c²),
-j = 1..K (the k = 0 term, V f_M, carries mass flux, which the gas has none of: its test
-equation is 0 = 0 by momentum conservation). With ∫ V_i V_i f_M L_j^{(1)} L_k^{(1)} dv
-= ½ n v0² (k + 1) δ_jk, in units of n v0² ν,
+**Heat flux.** The energy balance's collision integral splits (exchange 1 ↔ 2, σ̂ → −σ̂)
+into the source −ζ and a divergence −∇·q_c, with
 
-    Σ_k [Λ_jk + ½ (½Δ*dζ*/dΔ*) (k + 1) δ_jk] α_k = ½ ∫ u e^{−u} L_j^{(1)}(u) [(2 − u)F + …] du,
+    q_c = −(σ²/2) ∫dv1 dv2 dσ̂ Θ(σ̂·g)(σ̂·g) σ̂ [ψ(v1′) − ψ(v1)] ∫_0^1 dλ f_2(r − λσ, r − λσ + σ),
 
-and the heat flux (m/2)∫V²V f^(1) = −(m n v0⁴/2ν) α_1 ∇ln T gives κ = n v0² α_1/ν, i.e.
-κ* = κ/κ0 = √(π/2) α_1 with κ0 = (2/σ)√(T/πm), the elastic first-Sonine conductivity of
-hard disks; likewise μ* = nμ/(Tκ0) = √(π/2) α_1^𝓒.
+ψ = mv²/2, f_2 = χ f f. To first order: χ[f^(0)f^(1) + f^(1)f^(0)] (the 𝓐, 𝓒 terms) plus
+½σσ̂·∇ln T χ[f^(0)(v1)T∂_T f^(0)(v2) − T∂_T f^(0)(v1)f^(0)(v2)] (the "bulk" term; the ∇n and ∇χ
+parts cancel: f^(0) ∝ n, and χ's midpoint is symmetric in λ). In reduced units (E below is
+the plain node mean of :func:`_rule`, ê1 = σ̂, Δu = c1′² − c1²),
 
-The matrix Λ_jk is the weak form of 𝓛 with both particles' test functions,
+    κ_k* = √(π/2) α_1,     κ_c* = φχ Σ_k α_k Q_k + (2/π)φ²χ E[Δu (F1 s_T2 − s_T1 F2)],
+    Q_k = E[Δu (c2x L_k^{(1)}(c2²) F1 + c1x L_k^{(1)}(c1²) F2)],
+
+and μ_k* = √(π/2) α_1^𝓒, μ_c* = φχ Σ_k α_k^𝓒 Q_k (κ* = κ/κ0, μ* = nμ/(Tκ0),
+κ0 = (2/σ)√(T/πm) the elastic dilute first-Sonine conductivity of hard disks).
+
+**Galerkin.** 𝓐 = f_M V Σ_{k=1..K} (α_k/ν) L_k^{(1)}(c²), ν = nσv0, tested with V L_j^{(1)}(c²),
+j = 1..K (the k = 0 term, V f_M, carries mass flux, which the gas has none of; its test
+equation is momentum conservation, ⟨V, 𝐀⟩ = ⟨V, 𝐂⟩ = 0: with a Maxwellian f^(0) it is
+exactly the collisional pressure p* − 1 of Eq. 1.13.1b, a test of 𝓚). With
+∫ V_i V_i f_M L_j^{(1)} L_k^{(1)} dv = ½ n v0² (k + 1) δ_jk, in units of n v0² ν,
+
+    Σ_k [χΛ_jk + ½ (½Δ*dζ*/dΔ*) (k + 1) δ_jk] α_k = ½ ∫ u e^{−u} L_j^{(1)}(u) [p_T(F − F′) − s_T] du
+                                                + (2/π)φχ √(2π) E[F1 s_T2 Δψ_j],
+
+ψ_j = c_x L_j^{(1)}(c²), Δψ_j = ψ_j(c1′) − ψ_j(c1); 𝓒 likewise with [(ξ − 1)F − ξF′] and
+(2/π)φχ(1 + ½φ∂_φ ln χ)√(2π) E[F1 F2 Δψ_j], without the rate term.
+
+The matrix Λ_jk is the weak form of the Boltzmann operator (χ = 1) with both particles'
+test functions,
 
     Λ_jk = −(1/nν n v0²) σ ∫dv1 dv2 X_k(v1) f^(0)(v2) ∫dσ̂ Θ(σ̂·g)(σ̂·g) [ψ_j(v1′) + ψ_j(v2′)
            − ψ_j(v1) − ψ_j(v2)],    X_k = f_M V_i L_k^{(1)},  ψ_j = V_i L_j^{(1)},
 
 averaged over the component i. In c1 = (x + y)/√2, c2 = (y − x)/√2 (Jacobian 1, weight
-e^{−x²−y²}, g = √2 v0 x) and with σ̂ fixed to ê1 (the integrand is a joint rotation
-invariant: a factor 2π), v1′ = v1 − qσ̂, v2′ = v2 + qσ̂, q = (1+α)x1/√2 + Δ*, it is
-−√(2π) E[…] with x1 on the Gauss rule of 2x e^{−x²} (:func:`jaxgran.sonine._half_line_rule`)
-and y1, x2, y2 on Gauss–Hermite: exact, as the integrand is a polynomial of degree
-(2K + 1) [trial] + (2K + 1) [test after or before the collision] + 2P [F(c2²)].
+e^{−x²−y²}, g = √2 v0 x) and with σ̂ fixed to ê1 (each integrand, its vectors contracted, is a
+joint rotation invariant: a factor 2π), v1′ = v1 − qσ̂, v2′ = v2 + qσ̂, q = (1+α)x1/√2 + Δ*,
+it is −√(2π) E[…] with x1 on the Gauss rule of 2x e^{−x²} (:func:`jaxgran.sonine._half_line_rule`)
+and y1, x2, y2 on Gauss–Hermite: exact, as every integrand is a polynomial. Degrees (in the
+reduced velocities): Λ (2K + 1) [trial] + (2K + 1) [test] + 2P [F(c2²)]; the 𝓚 sources
+(2K + 1) [Δψ_j] + 2P [F1] + (2P + 2) [s_T2]; Q_k 2 [Δu] + (2K + 1) + 2P; the bulk term
+2 + 2P + (2P + 2).
 """
 
 from __future__ import annotations
@@ -54,12 +86,13 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 
-from . import sonine
+from . import gas, sonine
+from ._autodiff import log_derivative
 from ._record import Record, entry
 from .checks import checked
 from .params import Params
 
-__all__ = ["HeatFlux", "cooling_rate", "heat_flux", "heat_matrix"]
+__all__ = ["HeatFlux", "cooling_rate", "heat_flux", "heat_matrix", "transfer_moments"]
 
 
 def _rule(degree: int, dtype):
@@ -80,7 +113,8 @@ class _GasPair:
         if degree > sonine.MAX_DEGREE:
             raise ValueError(
                 f"Sonine orders too high for the quadrature: an integrand of degree {degree} > "
-                f"MAX_DEGREE = {sonine.MAX_DEGREE} (keep 4K + 2 + 2P ≤ {sonine.MAX_DEGREE})"
+                f"MAX_DEGREE = {sonine.MAX_DEGREE} (keep 4K + 2 + 2P and 2K + 4P + 4 "
+                f"≤ {sonine.MAX_DEGREE})"
             )
         dtype = jnp.result_type(alpha, delta_star, 1.0)
         (x1, y1, x2, y2), self.weights = _rule(degree, dtype)
@@ -140,21 +174,55 @@ def heat_matrix(alpha, delta_star, a=(), K: int = 1):
     return -pair.mean(0.5 * jnp.einsum("jin,kin->jkn", test, trial))
 
 
-def _sources(a, da, K: int, dtype):
-    """½ ∫ u e^{−u} L_j^{(1)}(u) s(u) du, j = 1..K, for the ∇ln T source
-    s = (2 − u)F + (u − 1)F′ − Σ_p (T∂_T a_p) S_p and the ∇ln n source s = −F′."""
+def _series_pair(a, da, dtype):
+    """Sonine coefficients of F = f^(0)/f_M, (1, 0, a2, …), and of Σ_p (T∂_T a_p) S_p."""
     g = sonine._coefficients(a, dtype)
     t = sonine._coefficients(-0.5 * jnp.asarray(da, dtype), dtype).at[0].set(0.0)
+    return g, t
+
+
+def _shape(g, t, u):
+    """F, F′ = dF/du and s_T = T∂_T f^(0)/f_M = (u − 1)F − uF′ + Σ_p (T∂_T a_p) S_p at u = c²
+    (T∂_T f_M = (c² − 1) f_M in d = 2, T∂_T c² = −c², S_p′ = −L_{p−1}^{(1)})."""
+    F = sonine._series(g, u)
+    dF = -sonine._series(g[1:], u, 1.0) if g.shape[0] > 1 else jnp.zeros_like(u)
+    return F, dF, (u - 1) * F - u * dF + sonine._series(t, u)
+
+
+def _sources(a, da, K: int, dtype, dp_dT=1.0, dp_dn=1.0):
+    """½ ∫ u e^{−u} L_j^{(1)}(u) s(u) du, j = 1..K, for the streaming parts of the ∇ln T
+    source, s = p_T(F − F′) − s_T, and of the ∇ln n source, s = (ξ − 1)F − ξF′ (p_T, ξ:
+    ``dp_dT``, ``dp_dn``; at φ = 0 both are 1)."""
+    g, t = _series_pair(a, da, dtype)
     P = g.shape[0] - 1
     u, w = (jnp.asarray(v, dtype) for v in sonine._laguerre_rule((K + P + 1) // 2 + 1, 1.0))
-    L = sonine._laguerre(u, max(P, 1))  # S_0..S_P
-    F = g @ L[: g.shape[0]]
-    # S_p′(u) = −L_{p−1}^{(1)}(u)
-    L1 = sonine._laguerre(u, max(P - 1, 0), 1.0)
-    dF = -(g[1:] @ L1[: g.shape[0] - 1]) if g.shape[0] > 1 else jnp.zeros_like(u)
+    F, dF, s_T = _shape(g, t, u)
     test = sonine._laguerre(u, K, 1.0)[1:]
-    temperature = (2 - u) * F + (u - 1) * dF - t @ L[: t.shape[0]]
-    return 0.5 * test @ (w * temperature), 0.5 * test @ (w * -dF)
+    temperature = dp_dT * (F - dF) - s_T
+    density = (dp_dn - 1.0) * F - dp_dn * dF
+    return 0.5 * test @ (w * temperature), 0.5 * test @ (w * density)
+
+
+@checked(compiled=True, static_argnames=("K",))
+def transfer_moments(alpha, delta_star, a=(), da=(), K: int = 1):
+    """The collisional-transfer moments of the module docstring, on one two-particle rule:
+    √(2π)E[F1 s_T2 Δψ_j] and √(2π)E[F1 F2 Δψ_j] for j = 0..K (j = 0: the momentum, ψ_0 = c_x,
+    whose sum with the streaming part vanishes), Q_k (k = 1..K) and the bulk mean
+    E[Δu (F1 s_T2 − s_T1 F2)], for f^(0) with Sonine coefficients a and slopes da = Δ*∂a/∂Δ*."""
+    dtype = jnp.result_type(alpha, delta_star, 1.0)
+    g, t = _series_pair(a, da, dtype)
+    P = g.shape[0] - 1
+    pair = _GasPair(alpha, delta_star, max(2 * K + 4 * P + 3, 4 * P + 4))
+    (u1, u2, u1p) = (_sq(pair.c1), _sq(pair.c2), _sq(pair.c1p))
+    F1, _, s1 = _shape(g, t, u1)
+    F2, _, s2 = _shape(g, t, u2)
+    dpsi = pair.c1p[0] * sonine._laguerre(u1p, K, 1.0) - pair.c1[0] * sonine._laguerre(u1, K, 1.0)
+    du = u1p - u1
+    L1, L2 = sonine._laguerre(u1, K, 1.0)[1:], sonine._laguerre(u2, K, 1.0)[1:]
+    flux = pair.mean(du * (pair.c2[0] * L2 * F1 + pair.c1[0] * L1 * F2))
+    bulk = pair.mean(du * (F1 * s2 - s1 * F2))
+    root = math.sqrt(2.0 * math.pi)
+    return pair.mean(dpsi * (F1 * s2)), pair.mean(dpsi * (F1 * F2)), flux / root, bulk / root
 
 
 def _static(**kw):
@@ -164,10 +232,14 @@ def _static(**kw):
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class HeatFlux(Record):
-    """The dilute gas's heat-flux coefficients at order K (f^(0) at order P), a pytree:"""
+    """The gas's heat-flux coefficients at order K (f^(0) at order P), a pytree:"""
 
-    kappa: jax.Array = entry("κ*", "κ/κ0, κ0 = (2/σ)√(T/πm): the kinetic thermal conductivity")
-    mu: jax.Array = entry("μ*", "nμ/(Tκ0): the coefficient of −∇n in q")
+    kappa: jax.Array = entry("κ*", "κ/κ0, κ0 = (2/σ)√(T/πm): the thermal conductivity κ_k* + κ_c*")
+    mu: jax.Array = entry("μ*", "nμ/(Tκ0): the coefficient of −∇n in q, μ_k* + μ_c*")
+    kappa_k: jax.Array = entry("κ_k*", "the kinetic part of κ*")
+    kappa_c: jax.Array = entry("κ_c*", "the collisional-transfer part of κ* (0 at φ = 0)")
+    mu_k: jax.Array = entry("μ_k*", "the kinetic part of μ*")
+    mu_c: jax.Array = entry("μ_c*", "the collisional-transfer part of μ* (0 at φ = 0)")
     coefficients_T: jax.Array = entry("α_k", "the K Sonine coefficients of 𝓐 (units 1/ν)")
     coefficients_n: jax.Array = entry("α_k^𝓒", "the K Sonine coefficients of 𝓒")
     kappa_1: jax.Array = entry("κ*[1]", "κ* at K = 1 with the same f^(0)")
@@ -176,30 +248,50 @@ class HeatFlux(Record):
 
 
 @checked(compiled=True, static_argnames=("K", "P"))
-def heat_flux(alpha, K: int = 4, P: int = 4) -> HeatFlux:
-    """κ* and μ* of the dilute (φ → 0) Δ-model gas in its HSS, 𝓐 and 𝓒 at Sonine order K
-    with the order-P HSS f^(0) and its slow-manifold slopes (module docstring).
+def heat_flux(alpha, K: int = 4, P: int = 4, phi=0.0) -> HeatFlux:
+    """κ* and μ* of the Δ-model gas in its HSS at solid fraction φ (Enskog; φ = 0: dilute),
+    𝓐 and 𝓒 at Sonine order K with the order-P HSS f^(0) and its slow-manifold slopes
+    (module docstring).
 
     >>> round(float(heat_flux(1.0, K=1, P=1).kappa), 6)  # the elastic first-Sonine value
     1.0
+    >>> h = heat_flux(1.0, K=1, P=1, phi=0.2)  # Enskog: (1 + 3φχ/2)²/χ + (4/π)φ²χ
+    >>> round(float(h.kappa), 6), round(float(h.kappa_c), 6)
+    (1.502305, 0.500935)
     """
-    p = Params(alpha=alpha, alpha0=alpha)
+    p = Params(alpha=alpha, alpha0=alpha, phi=phi)
     m = sonine.manifold(p, P, 1)
     dtype = m.delta_star.dtype
-    matrix = heat_matrix(alpha, m.delta_star, m.a, K)
-    rate = 0.25 * m.delta_dzeta  # ½ (½Δ*dζ*/dΔ*) times (k + 1), below
+    chi = gas.chi(phi)
+    y = phi * chi
+    matrix = chi * heat_matrix(alpha, m.delta_star, m.a, K)
+    rate = 0.25 * m.delta_dzeta  # ½ (½Δ*dζ*/dΔ*) times (k + 1), below; ζ* holds χ
     norm = jnp.arange(2, K + 2, dtype=dtype)
-    source_T, source_n = _sources(m.a, m.da, K, dtype)
+    dp_dT = gas.dp_dT(alpha, phi, m.delta_star)
+    dp_dn = gas.dp_dn(alpha, phi, m.delta_star)
+    source_T, source_n = _sources(m.a, m.da, K, dtype, dp_dT, dp_dn)
+    transfer_T, transfer_n, flux, bulk = transfer_moments(alpha, m.delta_star, m.a, m.da, K)
+    gradient_chi = 1.0 + 0.5 * log_derivative(gas.chi, phi) / chi
+    source_T = source_T + (2.0 / math.pi) * y * transfer_T[1:]
+    source_n = source_n + (2.0 / math.pi) * y * gradient_chi * transfer_n[1:]
     coef_T = jnp.linalg.solve(matrix + jnp.diag(rate * norm), source_T)
     coef_n = jnp.linalg.solve(matrix, source_n)
     first = source_T[0] / (matrix[0, 0] + rate * 2.0)
     factor = math.sqrt(math.pi / 2.0)
+    transfer = y * flux
+    bulk = (2.0 / math.pi) * phi * y * bulk
+    kappa_k, kappa_c = factor * coef_T[0], transfer @ coef_T + bulk
+    mu_k, mu_c = factor * coef_n[0], transfer @ coef_n
     return HeatFlux(
-        kappa=factor * coef_T[0],
-        mu=factor * coef_n[0],
+        kappa=kappa_k + kappa_c,
+        mu=mu_k + mu_c,
+        kappa_k=kappa_k,
+        kappa_c=kappa_c,
+        mu_k=mu_k,
+        mu_c=mu_c,
         coefficients_T=coef_T,
         coefficients_n=coef_n,
-        kappa_1=factor * first,
+        kappa_1=(factor + transfer[0]) * first + bulk,
         K=K,
         P=P,
     )

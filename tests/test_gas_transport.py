@@ -1,7 +1,9 @@
 """The dilute gas's heat flux beyond first Sonine (jaxgran.gas_transport): the two-particle
 quadrature against Eq. (1.16) and sonine's cooling rate, the inelastic hard-disk collision
 frequency ν_κ of the Maxwellian first Sonine, the elastic hard-disk Sonine series of κ, the
-sources with a non-Maxwellian f^(0), μ* = 0 when α = 1, batching and float32."""
+sources with a non-Maxwellian f^(0), μ* = 0 when α = 1, batching and float32; at finite φ
+the Enskog hard-disk conductivity, the collisional-transfer moments against Garzó–Dufty and
+momentum conservation, the unchanged dilute limit."""
 
 import math
 
@@ -124,3 +126,106 @@ def test_inelastic_values_batching_and_float32():
     lo = gt.heat_flux(np.float32(0.9), K=3, P=2)
     assert lo.kappa.dtype == jnp.float32 and np.isfinite(lo.kappa) and np.isfinite(lo.mu)
     assert float(lo.kappa) == pytest.approx(float(out.kappa[0]), rel=1e-3)
+
+
+# ---------------------------------------------------------------- finite φ (Enskog)
+
+
+def _enskog_hard_disks(phi):
+    """The Enskog first-Sonine conductivity of elastic hard disks, in units of the dilute
+    κ0 = (2/σ)√(T/πm): κ*/κ0 = (1/χ)(1 + 3φχ/2)² + (4/π)φ²χ, of which κ_k* = (1 + 3φχ/2)/χ.
+    D. M. Gass, J. Chem. Phys. 54, 1898 (1971) (Enskog theory for a rigid-disk fluid); the
+    d = 2, α = 1 case of Garzó and Dufty, Phys. Rev. E 59, 5895 (1999),
+    κ* = κ_k*[1 + 3·2^{d−2}/(d+2) φχ(1+α)] + 2^{2d+1}(d−1)/((d+2)²π) φ²χ(1+α), which at d = 3
+    is Chapman and Cowling's λ/λ0 = (1/χ)(1 + 12φχ/5)² + (512/25π)φ²χ (their
+    1/Y + 6/5 + 0.7575Y, Y = 4φχ, at first Sonine). The last term is the bulk-like one."""
+    chi = float(jg.chi(phi))
+    kinetic = (1 + 1.5 * phi * chi) / chi
+    bulk = 4 / math.pi * phi**2 * chi
+    return kinetic * (1 + 1.5 * phi * chi) + bulk, kinetic, bulk
+
+
+def test_elastic_enskog_conductivity_of_hard_disks():
+    """α = 1, K = P = 1 at φ = 0.05, 0.15, 0.3 (one vmap over φ): κ*, κ_k* and κ_c* are
+    the Enskog hard-disk values (_enskog_hard_disks) to 1e-12; μ* = 0; the loop equals the
+    vmap (so jit and vmap over φ work)."""
+    phis = jnp.array([0.05, 0.15, 0.3])
+    out = jax.vmap(lambda x: gt.heat_flux(1.0, K=1, P=1, phi=x))(phis)
+    for k, phi in enumerate(phis.tolist()):
+        total, kinetic, bulk = _enskog_hard_disks(phi)
+        assert float(out.kappa[k]) == pytest.approx(total, rel=1e-12)
+        assert float(out.kappa_k[k]) == pytest.approx(kinetic, rel=1e-12)
+        assert float(out.kappa_c[k]) == pytest.approx(total - kinetic, rel=1e-12)
+        assert float(out.kappa_1[k]) == pytest.approx(total, rel=1e-12)
+        assert abs(float(out.mu[k])) < 1e-14 and abs(float(out.mu_c[k])) < 1e-14
+        one = gt.heat_flux(1.0, K=1, P=1, phi=phi)
+        assert float(one.kappa) == pytest.approx(float(out.kappa[k]), rel=1e-13)
+    assert bulk > 0
+
+
+def test_transfer_moments_of_inelastic_hard_disks():
+    """Δ* = 0, Maxwellian (inelastic hard disks): the collisional-transfer moments are Garzó
+    and Dufty's (1999) first-Sonine Enskog terms at d = 2, to 1e-12. The 𝓚 source of 𝓐
+    adds (3/8)(1+α)²(2α − 1)φχ to the kinetic source 1; the 𝓐 part of q_c is κ_k*·(3/4)(1+α)φχ;
+    the bulk part is (2/π)(1+α)φ²χ."""
+    for alpha in (0.95, 0.7, 0.4):
+        src_T, _, flux, bulk = gt.transfer_moments(alpha, 0.0, (), (), 1)
+        expected = 3 / 8 * (1 + alpha) ** 2 * (2 * alpha - 1)
+        assert 2 / math.pi * float(src_T[1]) == pytest.approx(expected, rel=1e-12, abs=1e-14)
+        q = float(flux[0]) / math.sqrt(math.pi / 2)
+        assert q == pytest.approx(0.75 * (1 + alpha), rel=1e-12)
+        assert float(bulk) == pytest.approx(1 + alpha, rel=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.8, 0.4])
+def test_momentum_solvability_is_the_collisional_pressure(alpha):
+    """The k = 0 (momentum) test equations: ⟨V, 𝐀⟩ = ⟨V, 𝐂⟩ = 0 with a Maxwellian f^(0), at the
+    Δ-model's Δ*(α): the 𝓚 moments cancel the pressure terms ½(p_T − 1) and ½(ξ − 1) of
+    Eq. (1.13.1b) (jaxgran.gas, by autodiff) to 1e-13 at φ = 0.1, 0.25. This ties 𝓚's
+    normalization, its Δ term and the ½φ∂_φ ln χ factor to the paper's p*."""
+    ds = float(jg.delta_star(alpha))
+    src_T, src_n, _, _ = gt.transfer_moments(alpha, ds, (), (), 1)
+    for phi in (0.1, 0.25):
+        chi = jg.chi(phi)
+        y = phi * float(chi)
+        grad = 1 + 0.5 * float(jax.jvp(jg.chi, (phi,), (phi,))[1] / chi)
+        p_T, xi = float(jg.gas.dp_dT(alpha, phi)), float(jg.gas.dp_dn(alpha, phi))
+        assert abs(0.5 * (p_T - 1) + 2 / math.pi * y * float(src_T[0])) < 1e-13
+        assert abs(0.5 * (xi - 1) + 2 / math.pi * y * grad * float(src_n[0])) < 1e-13
+
+
+def test_dilute_limit_is_unchanged():
+    """φ = 0 (the default and explicit) gives the dilute module's values before finite φ
+    was added (pinned from that code) to 1e-12, with no collisional parts."""
+    h = gt.heat_flux(0.7, K=2, P=2)
+    z = gt.heat_flux(0.7, K=2, P=2, phi=0.0)
+    for out in (h, z):
+        assert float(out.kappa) == pytest.approx(0.9400395639504949, rel=1e-12)
+        assert float(out.mu) == pytest.approx(-0.061285598592677626, rel=1e-12)
+        assert float(out.kappa_1) == pytest.approx(0.7937600623745135, rel=1e-12)
+        assert float(out.kappa_c) == 0.0 and float(out.mu_c) == 0.0
+
+
+@pytest.mark.slow  # compiles new orders; .ci/run runs it
+def test_mu_vanishes_when_elastic_at_every_order_and_density():
+    """α = 1: μ* = μ_k* + μ_c* = 0 at K = 1..3 and φ = 0, 0.1, 0.3 (P = 2: a_p = 0 there)."""
+    phis = jnp.array([0.0, 0.1, 0.3])
+    for K in (1, 2, 3):
+        out = jax.vmap(lambda x, K=K: gt.heat_flux(1.0, K=K, P=2, phi=x))(phis)
+        assert np.all(np.abs(np.asarray(out.mu)) < 1e-13)
+        assert np.all(np.abs(np.asarray(out.mu_k)) < 1e-13)
+
+
+@pytest.mark.slow  # compiles new orders; .ci/run runs it
+def test_dense_inelastic_values_and_float32():
+    """α = 0.7, φ = 0.2, K = 3, P = 2: finite, κ_c* > 0, μ* < 0 (as dilute), and the
+    collisional parts grow with φ; float32 gives no NaN and agrees to 1e-3."""
+    phis = jnp.array([0.1, 0.2])
+    out = jax.vmap(lambda x: gt.heat_flux(0.7, K=3, P=2, phi=x))(phis)
+    assert np.all(np.isfinite(np.asarray(out.kappa))) and np.all(np.asarray(out.kappa_c) > 0)
+    assert out.kappa_c[1] > out.kappa_c[0] and np.all(np.asarray(out.mu) < 0)
+    lo = gt.heat_flux(np.float32(0.7), K=3, P=2, phi=np.float32(0.2))
+    assert lo.kappa.dtype == jnp.float32
+    assert np.isfinite(lo.kappa) and np.isfinite(lo.mu) and np.isfinite(lo.mu_c)
+    assert float(lo.kappa) == pytest.approx(float(out.kappa[1]), rel=1e-3)
+    assert float(lo.mu) == pytest.approx(float(out.mu[1]), rel=1e-3)
