@@ -53,7 +53,9 @@ and μ_k* = √(π/2) α_1^𝓒, μ_c* = φχ Σ_k α_k^𝓒 Q_k (κ* = κ/κ0, 
 **Galerkin.** 𝓐 = f_M V Σ_{k=1..K} (α_k/ν) L_k^{(1)}(c²), ν = nσv0, tested with V L_j^{(1)}(c²),
 j = 1..K (the k = 0 term, V f_M, carries mass flux, which the gas has none of; its test
 equation is momentum conservation, ⟨V, 𝐀⟩ = ⟨V, 𝐂⟩ = 0: with a Maxwellian f^(0) it is
-exactly the collisional pressure p* − 1 of Eq. 1.13.1b, a test of 𝓚). With
+exactly the collisional pressure p* − 1 of Eq. 1.13.1b, a test of 𝓚; with the order-P f^(0)
+the exact Enskog p* differs from that Maxwellian one, and the residual, 0.02–0.3% of
+p* − 1 at P = 4, α = 0.8–0.3, φ = 0.2, is what the j ≥ 1 truncation leaves out). With
 ∫ V_i V_i f_M L_j^{(1)} L_k^{(1)} dv = ½ n v0² (k + 1) δ_jk, in units of n v0² ν,
 
     Σ_k [χΛ_jk + ½ (½Δ*dζ*/dΔ*) (k + 1) δ_jk] α_k = ½ ∫ u e^{−u} L_j^{(1)}(u) [p_T(F − F′) − s_T] du

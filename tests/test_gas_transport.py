@@ -229,3 +229,41 @@ def test_dense_inelastic_values_and_float32():
     assert np.isfinite(lo.kappa) and np.isfinite(lo.mu) and np.isfinite(lo.mu_c)
     assert float(lo.kappa) == pytest.approx(float(out.kappa[1]), rel=1e-3)
     assert float(lo.mu) == pytest.approx(float(out.mu[1]), rel=1e-3)
+
+
+def test_momentum_residual_with_a_non_maxwellian_hss():
+    """P = 2, α = 0.5, φ = 0.2: with the order-P f^(0) the momentum test equation is no longer
+    exact, as p* (Eq. 1.13.1b) is the Maxwellian one; its residual stays below 1% of the
+    collisional pressure term ½(p_T − 1) (measured: 0.04% for 𝐀, 0.2% for 𝐂 at P = 4)."""
+    alpha, phi = 0.5, 0.2
+    m = sonine.manifold(jg.Params(alpha=alpha, phi=phi), 2, 1)
+    chi = float(jg.chi(phi))
+    y, grad = phi * chi, 1 + 0.5 * float(jax.jvp(jg.chi, (phi,), (phi,))[1]) / chi
+    p_T = float(jg.gas.dp_dT(alpha, phi, m.delta_star))
+    xi = float(jg.gas.dp_dn(alpha, phi, m.delta_star))
+    g, t = gt._series_pair(m.a, m.da, jnp.float64)
+    u, w = sonine._laguerre_rule(6, 1.0)
+    F, dF, s_T = gt._shape(g, t, jnp.asarray(u))
+    src_T, src_n, _, _ = gt.transfer_moments(alpha, m.delta_star, m.a, m.da, 1)
+    res_T = 0.5 * float(jnp.sum(w * (p_T * (F - dF) - s_T))) + 2 / math.pi * y * float(src_T[0])
+    res_n = 0.5 * float(jnp.sum(w * ((xi - 1) * F - xi * dF)))
+    res_n += 2 / math.pi * y * grad * float(src_n[0])
+    assert 0 < abs(res_T) < 1e-2 * 0.5 * (p_T - 1) and 0 < abs(res_n) < 1e-2 * 0.5 * (xi - 1)
+
+
+@pytest.mark.slow  # compiles new orders; .ci/run runs it
+def test_elastic_enskog_conductivity_beyond_first_sonine():
+    """α = 1, K = 2, 3: the Sonine series multiplies only the kinetic-like part, as in
+    Chapman and Cowling's form of Enskog's λ (their 1.025 factor in d = 3): κ*[K] =
+    r_K (1/χ)(1 + 3φχ/2)² + (4/π)φ²χ with r_K = κ*[K]/κ*[1] of the dilute gas (39/38 at
+    K = 2), to 1e-12 at φ = 0.1, 0.3 (measured κ[K]/κ[1] at φ = 0.2: 1.025044, 1.027690)."""
+    phis = jnp.array([0.0, 0.1, 0.3])
+    for K in (2, 3):
+        out = jax.vmap(lambda x, K=K: gt.heat_flux(1.0, K=K, P=1, phi=x))(phis)
+        ratio = float(out.kappa[0])
+        for k, phi in enumerate(phis.tolist()[1:], start=1):
+            total, kinetic, bulk = _enskog_hard_disks(phi)
+            expected = ratio * (total - bulk) + bulk
+            assert float(out.kappa[k]) == pytest.approx(expected, rel=1e-12)
+            assert float(out.kappa_1[k]) == pytest.approx(total, rel=1e-12)
+    assert ratio == pytest.approx(1.029096, abs=1e-6)
