@@ -64,6 +64,17 @@ p* − 1 at P = 4, α = 0.8–0.3, φ = 0.2, is what the j ≥ 1 truncation leav
 ψ_j = c_x L_j^{(1)}(c²), Δψ_j = ψ_j(c1′) − ψ_j(c1); 𝓒 likewise with [(ξ − 1)F − ξF′] and
 (2/π)φχ(1 + ½φ∂_φ ln χ)√(2π) E[F1 F2 Δψ_j], without the rate term.
 
+**First Sonine in closed form** (K = 1, Maxwellian f^(0); integrated by hand, tested):
+with r = √(π/2), y = φχ,
+
+    κ_c* = κ_k* (3/4) y [(1+α) + Δ*/r] + (2/π) φ y [(1+α) + rΔ*],
+    E[(c2² − 1)Δψ_1] = r(3/16)(1+α)²(2α−1) + Δ*[(9/8)(1+α)² − (3/4)(1+α) − 3/16]
+                       + (3/4)r(1+α)Δ*² + Δ*³/4,
+    E[Δψ_1] = −(3/8)rα(1−α²) + Δ*[(3/2)(1+α)² − 3(1+α) + 3/4] + (3/2)rαΔ*² + Δ*³,
+
+the 𝓐 and 𝓒 sources' 𝓚 parts being 2y/r times these (times 1 + ½φ∂_φ ln χ for 𝓒). At Δ* = 0
+they are Garzó and Dufty's (1999) Enskog terms; at α = 1 κ* = (1/χ)(1 + 3y/2)² + (4/π)φy.
+
 The matrix Λ_jk is the weak form of the Boltzmann operator (χ = 1) with both particles'
 test functions,
 

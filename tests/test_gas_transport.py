@@ -267,3 +267,27 @@ def test_elastic_enskog_conductivity_beyond_first_sonine():
             assert float(out.kappa[k]) == pytest.approx(expected, rel=1e-12)
             assert float(out.kappa_1[k]) == pytest.approx(total, rel=1e-12)
     assert ratio == pytest.approx(1.029096, abs=1e-6)
+
+
+@pytest.mark.parametrize("alpha, ds", [(0.8, 0.3), (0.5, 0.6), (1.0, 0.2), (0.3, 0.5)])
+def test_first_sonine_transfer_moments_in_closed_form(alpha, ds):
+    """Maxwellian f^(0), K = 1, any Δ*: the moments integrated by hand (x1 on 2x e^{−x²},
+    E[x1^n] = Γ(n/2 + 1); y1, x2, y2 Gaussian; q = (1+α)x1/√2 + Δ*), to 1e-12:
+    E[(c2² − 1)Δψ_1] = r(3/16)(1+α)²(2α−1) + Δ*[(9/8)(1+α)² − (3/4)(1+α) − 3/16]
+                       + (3/4)r(1+α)Δ*² + Δ*³/4                       (𝓚 source of 𝓐),
+    E[Δψ_1] = −(3/8)r α(1−α²) + Δ*[(3/2)(1+α)² − 3(1+α) + 3/4] + (3/2)rαΔ*² + Δ*³
+                                                                     (𝓚 source of 𝓒),
+    Q_1 = (3/4)[r(1+α) + Δ*],   bulk E[Δu(c2² − c1²)] = (1+α) + rΔ*,   r = √(π/2).
+    So at K = 1: κ_c* = κ_k*(3/4)φχ[(1+α) + √(2/π)Δ*] + (2/π)φ²χ[(1+α) + √(π/2)Δ*], and the
+    sources gain 2√(2/π)φχ·E[(c2² − 1)Δψ_1] and 2√(2/π)φχ(1 + ½φ∂_φ ln χ)·E[Δψ_1]."""
+    r = math.sqrt(math.pi / 2)
+    src_T, src_n, flux, bulk = gt.transfer_moments(alpha, ds, (), (), 1)
+    s_T = r * 3 / 16 * (1 + alpha) ** 2 * (2 * alpha - 1) + 0.75 * r * (1 + alpha) * ds**2
+    s_T += ds * (9 / 8 * (1 + alpha) ** 2 - 0.75 * (1 + alpha) - 3 / 16) + ds**3 / 4
+    s_n = -3 / 8 * r * alpha * (1 - alpha**2) + 1.5 * r * alpha * ds**2 + ds**3
+    s_n += ds * (1.5 * (1 + alpha) ** 2 - 3 * (1 + alpha) + 0.75)
+    root = math.sqrt(2 * math.pi)
+    assert float(src_T[1]) / root == pytest.approx(s_T, rel=1e-12)
+    assert float(src_n[1]) / root == pytest.approx(s_n, rel=1e-12)
+    assert float(flux[0]) == pytest.approx(0.75 * (r * (1 + alpha) + ds), rel=1e-12)
+    assert float(bulk) == pytest.approx(1 + alpha + r * ds, rel=1e-12)
