@@ -219,7 +219,8 @@ def test_mu_vanishes_when_elastic_at_every_order_and_density():
 @pytest.mark.slow  # compiles new orders; .ci/run runs it
 def test_dense_inelastic_values_and_float32():
     """α = 0.7, φ = 0.2, K = 3, P = 2: finite, κ_c* > 0, μ* < 0 (as dilute), and the
-    collisional parts grow with φ; float32 gives no NaN and agrees to 1e-3."""
+    collisional parts grow with φ; float32 gives no NaN and agrees to 1e-3; jax.grad in φ
+    equals a central difference."""
     phis = jnp.array([0.1, 0.2])
     out = jax.vmap(lambda x: gt.heat_flux(0.7, K=3, P=2, phi=x))(phis)
     assert np.all(np.isfinite(np.asarray(out.kappa))) and np.all(np.asarray(out.kappa_c) > 0)
@@ -229,6 +230,9 @@ def test_dense_inelastic_values_and_float32():
     assert np.isfinite(lo.kappa) and np.isfinite(lo.mu) and np.isfinite(lo.mu_c)
     assert float(lo.kappa) == pytest.approx(float(out.kappa[1]), rel=1e-3)
     assert float(lo.mu) == pytest.approx(float(out.mu[1]), rel=1e-3)
+    kappa = lambda x: gt.heat_flux(0.7, K=3, P=2, phi=x).kappa  # noqa: E731
+    slope, h = float(jax.grad(kappa)(0.2)), 1e-5
+    assert slope == pytest.approx(float(kappa(0.2 + h) - kappa(0.2 - h)) / (2 * h), rel=1e-7)
 
 
 def test_momentum_residual_with_a_non_maxwellian_hss():
