@@ -302,6 +302,11 @@ def make_config(
     # between walls, a lone tracer needs its own diameter in the lattice start (init)
     smax, smin = _contacts(p.size_ratio, 2 if walls else tracers)
     total = particles + tracers
+    if height is not None and height < smax:
+        raise ValueError(
+            f"height H = {height:g} is less than the largest disk's diameter {smax:g}: the walls "
+            f"are closer than a disk"
+        )
     lattice = _lattice(total, float(np.exp(np.mean(np.log(box / H)))))
     if gravity is not None:  # as fine as the disks allow: room to draw profiles (init)
         fine = (int(np.min(box) / (1.05 * smax)), int(np.min(H) / (1.05 * smax)))

@@ -1,0 +1,152 @@
+"""Segregation in gravity (``jaxgran.sim.column``): the box of any height between walls, the
+settled start, the slope estimator on known profiles, the theory's limits, and the
+``jaxgran segregation`` command (same seed, resume, bad input)."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+from conftest import run_cli
+
+import jaxgran as jg
+from jaxgran import md
+from jaxgran.sim import column
+from jaxgran.sim.md.state import check_state, wall_gap
+
+init = jax.jit(md.init, static_argnums=1)
+
+
+def at(n_sigma2, **kw):
+    return jg.Params(**{"alpha": 1.0, "mass_ratio": 2.0, **kw}, phi=jg.solid_fraction(n_sigma2))
+
+
+def test_a_box_of_any_height_between_walls_starts_settled_and_runs():
+    p = at(0.05)
+    config = md.make_config(p, particles=400, tracers=8, gravity=0.1, height=30.0)
+    m = md.model(p, config)
+    np.testing.assert_allclose([float(m.height), float(m.box)], [30.0, 400 / (0.05 * 30.0)])
+    assert config.grid > 3 * config.grid_y  # cells of about the same side in a wide box
+    np.testing.assert_allclose(float(m.cell_y), 30.0 / config.grid_y)
+    assert config.column_bins == 30 and config.lattice[0] * config.lattice[1] >= 408
+    s = init(p, config, jax.random.PRNGKey(0))
+    assert float(md.min_gap(s, config)) > 0 and float(wall_gap(s, config)) > 0
+    y = np.asarray(md.positions(s))[:, 1]
+    # drawn from exp(-G y/xi) (xi ~ 1.1: a mean ~ 8 sigma) and the tracers from n^s, s ~ 2
+    assert np.mean(y[:400]) < 11.0 and np.mean(y[400:]) < np.mean(y[:400])
+    s = md.advance(s, config, 20, engine="numba")
+    assert int(s.tally.walls) > 0 and int(s.tally.crossings) > 0
+    batch = jax.tree_util.tree_map(lambda x: np.asarray(x)[None, None], s)
+    check_state(batch, jax.tree_util.tree_map(lambda x: np.atleast_1d(x), p.resolved()), config,
+                20, 0)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(height=20.0), "height must be a finite H > 0 .* without walls"),
+        (dict(gravity=0.1, height=0.0), "height must be a finite H > 0"),
+        (dict(gravity=0.1, height=float("nan")), "height must be a finite H > 0"),
+        (dict(gravity=0.1, height=2.0), "box too small for a cell list"),
+    ],
+)
+def test_bad_heights_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        md.make_config(at(0.05), particles=400, tracers=8, **kw)
+
+
+def test_the_exponent_of_known_profiles():
+    y = np.arange(40) + 0.5
+    log_n = -y / 12.0 + 0.1 * np.sin(y)  # any gas profile
+    for s in (0.4, 1.0, 2.7):
+        exact = np.exp(s * log_n)
+        got, _, _ = column.exponent(exact / exact.sum() * 1e4, log_n)
+        np.testing.assert_allclose(got, s, rtol=1e-12)
+
+
+def test_the_slope_of_sampled_profiles_is_within_its_error():
+    """Blocks of tracer counts drawn from n0 ∝ n^s (multinomial): s back within 3 errors, the
+    halves agree, the wall layers are left out."""
+    rng = np.random.default_rng(3)
+    y = np.arange(60) + 0.5
+    n = 0.1 * np.exp(-y / 15.0)
+    s = 1.7
+    n0 = n**s / np.sum(n**s)
+    blocks = np.stack([np.stack([rng.poisson(1e4 * n / n.sum()), rng.multinomial(400, n0)])
+                       for _ in range(64)]).astype(float)  # fmt: skip
+    profiles = dict(column_y=y, column_n=n, column_T=np.full(60, 0.5), column_T0=np.full(60, 0.5),
+                    column_T_err=np.full(60, 1e-3), column_phi=np.pi / 4 * n)  # fmt: skip
+    out = column.slope(blocks, profiles, wall=3.0)
+    assert abs(out["slope"] - s) < 3 * out["slope_err"] and out["slope_err"] < 0.05
+    np.testing.assert_array_equal(out["bulk"], [3.0, 57.0])
+    assert abs(out["T_slope"]) < 1e-9 and out["T_flatness"] < 1e-12
+    assert np.all(np.abs(out["local_slope"] - s) < 4 * out["local_slope_err"])
+
+
+@pytest.mark.parametrize("w,mu", [(1.0, 1.0), (2.0, 4.0), (0.5, 0.5)])
+def test_theory_slopes_meet_their_limits(w, mu):
+    # elastic: the first-Sonine -D*/D0* is equilibrium thermodynamics (Eqs. 4.6, 4.9, 4.13)
+    p = at(0.1, size_ratio=w, mass_ratio=mu)
+    t = column.theory(p, 0.15)
+    np.testing.assert_allclose(t["first_sonine"], t["elastic_thermo"], rtol=1e-12)
+    # dilute and inelastic: the barometric law at the tracers' own temperature
+    q = at(0.1, alpha=0.8, size_ratio=w, mass_ratio=mu)
+    d = column.theory(q, 1e-10)
+    np.testing.assert_allclose(d["first_sonine"], d["dilute"], rtol=1e-8)
+    np.testing.assert_allclose(d["dilute_with_T"], d["dilute"], rtol=1e-15)
+    assert column.effect(1.0, 0.1) == "none" and column.effect(0.7, 0.1) == "BNE"
+    assert column.effect(1.3, 0.1) == "RBNE"
+
+
+SEG = ["segregation", "--alpha", "0.9", "--mass-ratio", "2", "--size-ratio", "1.5",
+       "--density", "0.05", "--gravity", "0.1", "--height", "30", "--particles", "300",
+       "--tracers", "6", "--replicas", "2", "--equilibration", "2", "--seed", "5",
+       "--json"]  # fmt: skip
+
+
+def test_cli_segregation_json_same_seed_and_resume(tmp_path):
+    a = run_cli(*SEG, "--collision-times", "20")
+    assert a.returncode == 0, a.stderr
+    r = json.loads(a.stdout)
+    bins = len(r["y"])
+    assert bins == 30 and all(len(r[k]) == bins for k in ("n", "n0", "T", "T0", "phi", "n_err",
+                                                          "n0_err"))  # fmt: skip
+    assert r["effect"] in ("BNE", "RBNE", "none") and r["slope_err"] > 0
+    assert set(r["theory"]) >= {"first_sonine", "converged", "elastic_thermo"}
+    assert r["theory"]["converged"] is None
+    for k in ("phi_bulk", "gamma0", "T_flatness", "collisions_per_s", "wall_s", "startup_s"):
+        assert np.isfinite(r[k])
+    np.testing.assert_allclose(np.sum(r["n"]) * 1.0 * 300 / (0.05 * 30), 300, rtol=1e-9)
+    again = json.loads(run_cli(*SEG, "--collision-times", "20").stdout)
+    assert again["slope"] == r["slope"] and again["n0"] == r["n0"]
+    saved = tmp_path / "seg.npz"
+    # extended at a chunk's end (10 τ, the CLI's chunks): the same chunks as straight through
+    half = run_cli(*SEG, "--collision-times", "10", "--checkpoint", str(saved))
+    assert half.returncode == 0, half.stderr
+    resumed = run_cli("segregation", "--resume", str(saved), "--collision-times", "20", "--json")
+    assert resumed.returncode == 0, resumed.stderr
+    resumed = json.loads(resumed.stdout)
+    assert resumed["slope"] == r["slope"] and resumed["n0"] == r["n0"]
+
+
+@pytest.mark.parametrize(
+    "extra,match",
+    [
+        (["--gravity", "0"], "--gravity must be a finite number > 0"),
+        (["--gravity", "-1"], "--gravity must be a finite number > 0"),
+        (["--gravity", "nan"], "--gravity must be a finite number > 0"),
+        (["--height", "1.2"], "the walls are closer than a disk"),
+        (["--height", "-3"], "--height must be a finite number > 0"),
+        (["--density", "5"], "n_sigma2 must be in [0, 2/sqrt(3))"),
+        (["--density", "0.8"], "density too high"),
+    ],
+)
+def test_cli_segregation_bad_input_is_one_line(extra, match):
+    r = run_cli(*SEG, "--collision-times", "4", *extra)
+    assert r.returncode == 2 and r.stdout == ""
+    assert len(r.stderr.strip().splitlines()) == 1 and match in r.stderr, r.stderr
+
+
+def test_cli_segregation_needs_gravity():
+    r = run_cli("segregation", "--alpha", "0.9", "--density", "0.05")
+    assert r.returncode == 2 and "--gravity is required" in r.stderr
