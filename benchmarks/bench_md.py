@@ -6,11 +6,12 @@ replica sequential, the replicas in parallel threads: the chunk loop of ``md.run
 (the replicas in lockstep in one compiled ``vmap`` loop; the largest ensemble also sharded
 over one XLA host device per core, as the CLI does). The baseline is a minimal sequential
 reference of the same algorithm for this one-species gas (the same cell slots, per-particle
-earliest event with stale-event detection, two-level minimum) compiled with numba, started
-from the same state. Each configuration runs in its own subprocess so that its peak memory
-(max RSS) is its own; compilation is excluded from the rates (a warm-up chunk runs first). The
-numba rows (engine and reference) are the median of ``--repeats`` timed chunks (these machines
-are noisy), the JAX rows one chunk.
+earliest event with stale-event detection, two-level minimum) compiled with numba, started from
+the same state. Each configuration runs in its own subprocess so that its peak memory (max RSS)
+is its own; the numba engine also runs in gravity between walls (G = 2/L, the same N and
+density: the rate against the periodic box's). Compilation is excluded from the rates (a warm-up
+chunk runs first). The numba rows (engine and reference) are the median of ``--repeats`` timed
+chunks (these machines are noisy), the JAX rows one chunk.
 
 Usage: python benchmarks/bench_md.py [--samples 100] [--replicas 1 64] [--densities 0.1 0.4]
        [--repeats 3]
@@ -29,7 +30,12 @@ import numpy as np
 N, N0, ALPHA, LAM = 4000, 4, 0.8, 1.0
 
 
-def start(replicas, n_sigma2, samples, engine="jax"):
+def gravity_for(n_sigma2):
+    """G = 2/L: about two ideal scale heights across the square box of side L = √(N/n)."""
+    return 2.0 / np.sqrt(N / n_sigma2)
+
+
+def start(replicas, n_sigma2, samples, engine="jax", gravity=None):
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -38,7 +44,8 @@ def start(replicas, n_sigma2, samples, engine="jax"):
 
     p = jg.Params(alpha=ALPHA, lam=LAM, phi=jg.solid_fraction(n_sigma2))
     occupancy = float(os.environ.get("BENCH_OCCUPANCY", 1.0))
-    cfg = md.make_config(p, particles=N, tracers=N0, max_lag=samples, occupancy=occupancy)
+    cfg = md.make_config(p, particles=N, tracers=N0, max_lag=samples, occupancy=occupancy,
+                         gravity=gravity)  # fmt: skip
     keys = jax.random.split(jax.random.PRNGKey(0), replicas)
     state = jax.jit(jax.vmap(lambda k: md.init(p, cfg, k)))(keys)
     advance = md.simulator(cfg, engine).advance  # the chunk function md.run drives
@@ -56,12 +63,14 @@ def median_chunk(chunks):
 def worker(engine, replicas, n_sigma2, samples, repeats):
     import jax
 
-    state, cfg, advance = start(replicas, n_sigma2, samples, engine)
+    gravity = gravity_for(n_sigma2) if engine == "gravity" else None
+    engine = "numba" if engine == "gravity" else engine
+    state, cfg, advance = start(replicas, n_sigma2, samples, engine, gravity)
 
     def counts(s):
         t = s.tally
         coll = sum(int(np.sum(x)) for x in (t.collisions_gg, t.collisions_tg, t.collisions_tt))
-        return coll, coll + int(np.sum(t.crossings)) + int(np.sum(t.stale))
+        return coll, coll + int(np.sum(t.crossings)) + int(np.sum(t.stale)) + int(np.sum(t.walls))
 
     chunks = []
     for _ in range(repeats if engine == "numba" else 1):
@@ -247,19 +256,26 @@ def main():
         runs = [("reference", 1, 1)]
         runs += [(engine, r, 1) for engine in ("numba", "jax") for r in sorted(args.replicas)]
         runs += [("jax", max(args.replicas), cores)] if cores > 1 else []
+        runs += [("gravity", r, 1) for r in sorted(args.replicas)]
+        numba_rate = {}
         for kind, r, devices in runs:
             out = spawn(kind, r, n, devices)
             rate, ev = out["collisions"] / out["wall_s"], out["events"] / out["wall_s"]
             base = base or rate
             name = "numba reference" if kind == "reference" else f"{kind} engine, {r:>3} replica(s)"
+            name = f"numba engine in gravity G = {gravity_for(n):.3g}, {r:>3} replica(s)" if (
+                kind == "gravity") else name  # fmt: skip
             name += f" on {devices} host devices" if devices > 1 else ""
+            numba_rate.update({r: rate} if kind == "numba" else {})
+            versus = f", {rate / numba_rate[r]:.2f}x periodic" if kind == "gravity" else ""
             print(
                 f"n sigma^2 = {n:g}, {name}: {rate:>10,.0f} collisions/s ({ev:,.0f} events/s; "
                 f"{out['collisions']:,} collisions in {out['wall_s']:.2f} s), "
-                f"{rate / base:.2f}x reference, peak RSS {out['peak_rss_mb']:.0f} MB, "
+                f"{rate / base:.2f}x reference{versus}, peak RSS {out['peak_rss_mb']:.0f} MB, "
                 f"cell overflows {out['overflow']}"
             )
     print("aim (issue 13): numba engine >= 1.5e6 collisions/s at n sigma^2 = 0.1, 64 replicas")
+    print("aim (issue 27): in gravity >= 0.8x the periodic rate at the same N and density")
 
 
 if __name__ == "__main__":

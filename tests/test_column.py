@@ -73,7 +73,7 @@ def test_the_slope_of_sampled_profiles_is_within_its_error():
     s = 1.7
     n0 = n**s / np.sum(n**s)
     blocks = np.stack([np.stack([rng.poisson(1e4 * n / n.sum()), rng.multinomial(400, n0)])
-                       for _ in range(64)]).astype(float)  # fmt: skip
+                       for _ in range(64)]).astype(float).reshape(4, 16, 2, 60)  # fmt: skip
     profiles = dict(column_y=y, column_n=n, column_T=np.full(60, 0.5), column_T0=np.full(60, 0.5),
                     column_T_err=np.full(60, 1e-3), column_phi=np.pi / 4 * n)  # fmt: skip
     out = column.slope(blocks, profiles, wall=3.0)

@@ -61,14 +61,35 @@ def exponent(counts, log_n):
     return s, m, var
 
 
+def blocking_error(counts, x):
+    """The standard error of the tracers' mean of ``x`` from ``counts`` (R, K, bins) in K
+    consecutive time blocks of R replicas: blocks merged in pairs while at least 8 samples
+    are left, the largest of the standard errors over those levels (the blocking method of
+    Flyvbjerg and Petersen: a block shorter than the profile's relaxation understates the
+    error, a merge reveals it). NaN with fewer than two samples."""
+    best = np.nan
+    while counts.shape[0] * counts.shape[1] >= 2:
+        c = counts.reshape(-1, counts.shape[-1])
+        c = c[c.sum(axis=1) > 0]
+        if len(c) >= 2:
+            m = c @ x / c.sum(axis=1)
+            se = float(np.std(m, ddof=1) / math.sqrt(len(m)))
+            best = se if not se <= best else best
+        if counts.shape[1] < 2 or counts.shape[0] * counts.shape[1] < 16:
+            break
+        K = counts.shape[1] // 2 * 2
+        counts = counts[:, :K].reshape(counts.shape[0], K // 2, 2, -1).sum(axis=2)
+    return best
+
+
 def slope(blocks, profiles: dict, *, wall=3.0, window=8) -> dict:
     """s = d ln n0/d ln n over the bulk: the bins more than ``wall`` σ from either wall (the
     wall layers, where the density oscillates on the scale of σ) with gas in them.
-    ``blocks`` (B, 2, bins) holds the gas and tracer counts of each time block of each
-    replica (independent samples), ``profiles`` the pooled profiles
+    ``blocks`` (R, K, 2, bins) holds the gas and tracer counts of each of K time blocks of
+    each of R replicas, ``profiles`` the pooled profiles
     (:func:`jaxgran.sim.md.column_profiles`). s is the :func:`exponent` of the pooled tracer
-    counts against the pooled gas profile; its error the spread of the blocks' mean ln n
-    over the tracers divided by F′ (the delta method). Returns ``slope``, ``slope_err``;
+    counts against the pooled gas profile; its error that of the tracers' mean ln n
+    (:func:`blocking_error`) divided by F′ (the delta method). Returns ``slope``, ``slope_err``;
     ``phi_bulk`` (the mean local φ over the bulk's tracers: where s is measured), ``gamma0``
     (T0/T there, the tracer- and gas-weighted means), ``T_slope`` ± ``T_slope_err`` =
     d ln T/d ln n (a weighted fit: the temperature's own gradient, which Eq. 6.2.1 turns
@@ -79,35 +100,32 @@ def slope(blocks, profiles: dict, *, wall=3.0, window=8) -> dict:
     n, T, T0, phi = (np.asarray(profiles[f"column_{k}"], float) for k in ("n", "T", "T0", "phi"))
     w = float(y[1] - y[0]) if len(y) > 1 else float(2 * y[0])
     H = float(y[-1] + 0.5 * w)
-    gas, tracers = blocks[:, 0], blocks[:, 1]
-    ok = (y - 0.5 * w >= wall) & (y + 0.5 * w <= H - wall) & (gas.sum(axis=0) > 0)
-    if ok.sum() < 3 or tracers[:, ok].sum() == 0:
+    gas, tracers = blocks[:, :, 0], blocks[:, :, 1]
+    ok = (y - 0.5 * w >= wall) & (y + 0.5 * w <= H - wall) & (gas.sum(axis=(0, 1)) > 0)
+    if ok.sum() < 3 or tracers[..., ok].sum() == 0:
         raise ValueError(
             f"too few bins in the bulk to measure a slope ({int(ok.sum())} beyond {wall:g} "
-            f"sigma of the walls, {int(tracers[:, ok].sum())} tracer samples): run longer, or "
+            f"sigma of the walls, {int(tracers[..., ok].sum())} tracer samples): run longer, or "
             f"with more tracers or a taller box"
         )
 
     def measured(bins):
-        x = np.log(gas[:, bins].sum(axis=0))
-        c = tracers[:, bins]
-        s, _, var = exponent(c.sum(axis=0), x)
-        used = c.sum(axis=1) > 0
-        m_b = np.sum(c[used] * x, axis=1) / c[used].sum(axis=1)
-        err = np.std(m_b, ddof=1) / math.sqrt(len(m_b)) / var if len(m_b) > 1 else np.nan
-        return float(s), float(err)
+        x = np.log(gas[..., bins].sum(axis=(0, 1)))
+        c = tracers[..., bins]
+        s, _, var = exponent(c.sum(axis=(0, 1)), x)
+        return float(s), blocking_error(c, x) / var
 
     index = np.flatnonzero(ok)
     s, s_err = measured(index)
     local, local_err, local_phi = [], [], []
     for k in range(0, max(len(index) - window, 0) + 1, max(window // 2, 1)):
         part = index[k : k + window]
-        if len(part) >= 3 and tracers[:, part].sum() > 0:
+        if len(part) >= 3 and tracers[..., part].sum() > 0:
             a, b = measured(part)
             local.append(a)
             local_err.append(b)
             local_phi.append(float(np.mean(phi[part])))
-    c0 = tracers[:, ok].sum(axis=0)
+    c0 = tracers[..., ok].sum(axis=(0, 1))
     T_mean = float(np.sum(n[ok] * T[ok]) / np.sum(n[ok]))
     T_err = np.asarray(profiles["column_T_err"], float)[ok]
     good = np.isfinite(T_err) & (T_err > 0)
@@ -183,10 +201,9 @@ def measure(state, config, p: Params, *, wall=3.0) -> dict:
     state = jax.device_get(state)
     profiles = column_profiles(state, config)
     blocks = column_blocks(state, config)
-    flat = lambda b: b.reshape(-1, *b.shape[2:])  # noqa: E731
-    out = slope(flat(blocks), profiles, wall=wall)
+    out = slope(blocks, profiles, wall=wall)
     half = blocks.shape[1] // 2
-    halves = [slope(flat(b), profiles, wall=wall) for b in (blocks[:, :half], blocks[:, half:])]
+    halves = [slope(b, profiles, wall=wall) for b in (blocks[:, :half], blocks[:, half:])]
     (a, ea), (b, eb) = ((h["slope"], h["slope_err"]) for h in halves)
     out.update(
         slope_halves=np.array([a, b]),
