@@ -160,7 +160,8 @@ def _figures(args):
         raise ValueError(f"--out {args.out!r} is a file, not a folder")
     os.makedirs(args.out, exist_ok=True)
     check_writable(os.path.join(args.out, "fig1.png"), "--out")
-    make_figures(args.only, out=args.out, dsmc=args.dsmc, md=args.md, md_long=args.md_long)
+    make_figures(args.only, out=args.out, dsmc=args.dsmc, md=args.md, md_long=args.md_long,
+                 segregation=args.segregation)  # fmt: skip
 
 
 def _report(args):
@@ -573,6 +574,12 @@ def build_parser():
         help="also the MD figures at the paper's set-up (N = 4000, one tracer, 64 replicas): "
         "fig.MSD (lags to 300 τ) and fig.cloud from the same runs, fig.MSD_size (N = 1000 to "
         "16000, 1 or 4 tracers); ~7 minutes",
+    )
+    figs.add_argument(
+        "--segregation",
+        action="store_true",
+        help="also fig.segregation: MD in gravity, the tracers' slope s against the theory and "
+        "the BNE/RBNE verdicts on fig_seg2 (8 runs; ~10 minutes)",
     )
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)

@@ -300,19 +300,32 @@ FIGURES = {
 }
 
 
-def make_figures(labels=None, out="figures", progress=True, dsmc=False, md=False, md_long=False):
+def make_figures(
+    labels=None,
+    out="figures",
+    progress=True,
+    dsmc=False,
+    md=False,
+    md_long=False,
+    segregation=False,
+):
     """Regenerate the figures ``labels`` into ``out`` and return the labels. Default: every
     theory figure, plus the simulation figures of :data:`DSMC_FIGURES` if ``dsmc``, of
-    :data:`MD_FIGURES` if ``md`` and of :data:`MD_LONG_FIGURES` if ``md_long``.
+    :data:`MD_FIGURES` if ``md``, of :data:`MD_LONG_FIGURES` if ``md_long`` and
+    fig.segregation (:mod:`jaxgran.fig_segregation`) if ``segregation``.
     fig.simcaseI/II hold the points of every method asked for, and keep those of the other
     method from an earlier run (read back from their CSV), so ``--md`` adds MD points to the
     DSMC figure; a label named alone runs DSMC unless ``md``."""
     methods = tuple(m for m, on in (("DSMC", dsmc), ("MD", md)) if on) or ("DSMC",)
-    registry = {**FIGURES, **DSMC_FIGURES, **MD_FIGURES, **MD_LONG_FIGURES}
+    from .fig_segregation import fig_segregation
+
+    segregation_figures = {"fig.segregation": fig_segregation}
+    registry = {**FIGURES, **DSMC_FIGURES, **MD_FIGURES, **MD_LONG_FIGURES, **segregation_figures}
     if labels is None:
         labels = list(FIGURES) + (list(DSMC_FIGURES) if dsmc else [])
         labels += [lab for lab in MD_FIGURES if md and lab not in labels]
         labels += list(MD_LONG_FIGURES) if md_long else []
+        labels += list(segregation_figures) if segregation else []
     labels = list(labels)
     unknown = [lab for lab in labels if lab not in registry]
     if unknown:
@@ -347,6 +360,9 @@ _MD = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equili
 # the paper's set-up: N = 4000 with one tracer per system; the D0* fit on 10-50 τ reaches an
 # error of ~0.94·√(50 τ/(run × replicas)): 2.4% in 1500 τ × 64 replicas
 _PAPER = dict(particles=4000, tracers=1, replicas=64, equilibration=20.0)
+_COLUMN = dict(
+    particles=1000, tracers=10, replicas=8, collision_times=600.0, equilibration=50.0, key=1
+)
 PROTOCOLS = {
     ("fig.simcaseI", "DSMC"): _DSMC,
     # λ = 0.5 tracers take energy out of the gas rather than in: N/50 of them do not disturb it
@@ -364,6 +380,10 @@ PROTOCOLS = {
     ("fig.MSD_size", "MD"): {**_PAPER, "collision_times": 500.0, "max_lag": 50.0},
     ("fig.MSD_dsmc", "DSMC"): _DSMC,
     ("fig.distributions", "DSMC"): {**_DSMC, "replicas": 32},
+    # in gravity between walls (fig_segregation.column_for sets G and H): 1% tracers, runs
+    # of ~6 relaxation times of the tracers' profile, errors by blocking
+    ("fig.segregation", "MD", "elastic"): _COLUMN,
+    ("fig.segregation", "MD", "inelastic"): _COLUMN,
 }  # fmt: skip
 """The run settings of every simulation figure, by (label, method[, series]): what
 :func:`jaxgran.sim.dsmc.run` or :func:`jaxgran.sim.md.run` is called with (keyword arguments

@@ -150,3 +150,55 @@ def test_cli_segregation_bad_input_is_one_line(extra, match):
 def test_cli_segregation_needs_gravity():
     r = run_cli("segregation", "--alpha", "0.9", "--density", "0.05")
     assert r.returncode == 2 and "--gravity is required" in r.stderr
+
+
+def barometric_profile(y, n_start, T, g):
+    """The gas's density up the column from hydrostatics with jaxgran's hard-disk equation of
+    state: d ln n/dy = −g/(T ξ(φ)), ξ = p* + φ∂p*/∂φ at Δ* = 0 (Eq. 1.13; RK4 between the bin
+    centres ``y``, from ``n_start`` at y[0])."""
+    xi = lambda n: float(jg.gas.dp_dn(1.0, jg.solid_fraction(n)))  # noqa: E731
+    rate = lambda ln: -g / (T * xi(np.exp(ln)))  # noqa: E731
+    out = [np.log(n_start)]
+    for h in np.diff(y):
+        k1 = rate(out[-1])
+        k2 = rate(out[-1] + 0.5 * h * k1)
+        k3 = rate(out[-1] + 0.5 * h * k2)
+        out.append(out[-1] + h * (k1 + 2 * k2 + 2 * k3 + rate(out[-1] + h * k3)) / 6)
+    return np.exp(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "case,kw,run",
+    [
+        # identical elastic disks: equilibrium, s = 1, T flat, the gas barometric by the EOS
+        ("equal", dict(alpha=1.0), dict(n=0.15, gravity=0.15, height=30.0, tracers=20,
+                                        collision_times=300.0)),  # fmt: skip
+        # a heavy, large elastic tracer: s = mu xi - phi d(mu0/T)/dphi (Eq. 4.13)
+        ("heavy", dict(alpha=1.0, mass_ratio=4.0, size_ratio=2.0),
+         dict(n=0.1, gravity=0.019, height=100.0, tracers=10, collision_times=800.0)),
+        # dilute and inelastic: the barometric law of the tracers' own temperature, with the
+        # gas's own T gradient (Eq. 6.2.1 with D_T*)
+        ("dilute", dict(alpha=0.8, mass_ratio=2.0),
+         dict(n=0.02, gravity=0.02, height=150.0, tracers=20, collision_times=200.0)),
+    ],
+)  # fmt: skip
+def test_the_md_slope_against_exact_limits(case, kw, run):
+    n = run.pop("n")
+    p = at(n, **{"mass_ratio": 1.0, **kw}, alpha0=kw["alpha"])
+    res, _, _ = column.run(p, particles=1000, replicas=8, equilibration=50.0, key=1, **run)
+    r = res[0]
+    t, s, err = r["theory"], r["slope"], r["slope_err"]
+    assert not r["drifting"] and err < 0.1 * s
+    if case == "equal":
+        assert abs(s - 1.0) < 3 * err and r["T_flatness"] < 0.03
+        # the disks are one gas: its total density is barometric by the EOS
+        y, total = np.asarray(r["y"]), np.asarray(r["n"]) + np.asarray(r["n0"])
+        bulk = (y > 3) & (y < 27)
+        T = float(np.mean(np.asarray(r["T"])[bulk]))
+        want = barometric_profile(y[bulk], total[bulk][0], T, 0.5 * run["gravity"])
+        np.testing.assert_allclose(total[bulk], want, rtol=0.05)
+    elif case == "heavy":
+        assert abs(s - t["elastic_thermo"]) < 3 * err + 0.03 * t["elastic_thermo"]
+    else:
+        assert abs(s - t["first_sonine_with_T"]) < 3 * err + 0.03 * s
