@@ -79,7 +79,7 @@ def fig_segregation(out="figures", **override):
         rows.append(_measured(f"alpha={a:g} w={w:g}", p, inelastic))
 
     fig, (ax_a, ax_b, ax_c) = _panels(3, width=4.4, height=3.9)
-    phis = np.linspace(0.0, 0.2, 41)
+    phis = np.linspace(0.0, 0.25, 51)
     for k, (we, mu) in enumerate(ELASTIC):
         c = plt_color(k / max(len(ELASTIC) - 1, 1))
         base = Params(alpha=1.0, alpha0=1.0, size_ratio=we, mass_ratio=mu)
