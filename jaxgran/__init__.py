@@ -40,7 +40,7 @@ from .gas import (
 )
 from .params import FIELDS, Params
 from .segregation import segregation_sign, thermal_diffusion_factor
-from .sim import dsmc, md
+from .sim import column, dsmc, md
 from .theory import DESCRIPTIONS, KEYS, Coefficients, coefficients
 from .tracer import (
     chi0,
@@ -121,6 +121,7 @@ __all__ = [
     "dmu0_dphi",
     "dp_dn",
     "collisions",
+    "column",
     "dsmc",
     "dp_dT",
     "dpressure_dphi",

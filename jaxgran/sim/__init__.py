@@ -1,5 +1,6 @@
 """The simulations of Sec. 6: a homogeneous Enskog DSMC (:mod:`.dsmc`) and an event-driven MD of
-the same hard disks (:mod:`.md`).
+the same hard disks (:mod:`.md`), also in gravity between walls, where :mod:`.column` measures
+the tracers' segregation.
 
 A simulator is a model (the constants taken from :class:`~jaxgran.Params`), a state (a pytree
 of named sub-pytrees: particles, tallies, :class:`~.observables.MSD`,
@@ -9,6 +10,6 @@ of named sub-pytrees: particles, tallies, :class:`~.observables.MSD`,
 equilibration, sampling and timing.
 """
 
-from . import checkpoint, driver, dsmc, md, observables
+from . import checkpoint, column, driver, dsmc, md, observables
 
-__all__ = ["checkpoint", "driver", "dsmc", "md", "observables"]
+__all__ = ["checkpoint", "column", "driver", "dsmc", "md", "observables"]
