@@ -384,7 +384,8 @@ def test_dsmc_cli_json_and_seed():
     }
     assert keys <= set(r) and r["collisions"] > 1000 and r["engine"] == "numba"
     assert r["gamma0_err"] > 0 and r["a2_err"] > 0 and r["b2_err"] > 0  # over the 2 replicas
-    assert r["b2"] == r["a2_tracer"]
+    # b2 ± b2_err from every step's moments, as the MD's; a2_tracer: the snapshots' alone
+    assert abs(r["b2"] - r["converged"]["b2"]) < 5 * r["b2_err"] and math.isfinite(r["a2_tracer"])
     # the same run with --phi for --density: same seed, same numbers
     phi = float(jg.solid_fraction(0.2))
     same = [*args[: args.index("--density")], "--phi", repr(phi), *args[args.index("0.2") + 1 :]]

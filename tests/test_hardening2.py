@@ -160,6 +160,24 @@ def test_a_crafted_checkpoint_is_one_line_in_the_cli(finished, tmp_path, capsys,
     assert not (tmp_path / "o.npz").exists()
 
 
+def test_a_checkpoint_of_the_format_before_is_refused(finished, tmp_path):
+    """A checkpoint of the format before (its running sums without the tracers' ⟨v0⁴⟩, one
+    leaf fewer) is refused by its format, not read into this run's state."""
+    from jaxgran.sim.checkpoint import FORMAT
+
+    for name in RUNS:
+        src, index, _ = finished[name]
+        with np.load(src) as archive:
+            h = json.loads(str(archive["header"]))
+            leaves = [archive[f"leaf{i}"] for i in range(h["leaves"]) if i != index["sums.v04"]]
+        old, h = tmp_path / f"{name}.npz", {**h, "format": FORMAT - 1, "leaves": len(leaves)}
+        np.savez(old, header=np.array(json.dumps(h)),
+                 **{f"leaf{i}": x for i, x in enumerate(leaves)})  # fmt: skip
+        text = f"is a checkpoint of format {FORMAT - 1}; this jaxgran reads format {FORMAT} only"
+        with pytest.raises(ValueError, match=text):
+            load_checkpoint(old, name)
+
+
 def test_the_clean_checkpoints_still_resume(finished, tmp_path):
     """The checks accept what the engines write: a finished run resumed to its own end."""
     for name, (module, p, kw) in RUNS.items():

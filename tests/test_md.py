@@ -203,6 +203,11 @@ def test_numba_engine_processes_the_same_events_as_the_jax_loop():
                 np.testing.assert_array_equal(y, x, err_msg=f)
     for x, y in zip(*(jax.tree_util.tree_leaves(s) for s in (s0, copy))):
         np.testing.assert_array_equal(np.asarray(x), y)  # the input is left as it was
+    # the tracer kurtosis of the same samples (Sums.b2, compared above leaf by leaf)
+    ma, mb = md.measure(a, config), md.measure(b, config)
+    assert np.isfinite(mb["b2"]) and mb["b2_err"] > 0  # over the 3 replicas
+    np.testing.assert_allclose(mb["b2"], ma["b2"], rtol=1e-9)
+    np.testing.assert_allclose(mb["b2_err"], ma["b2_err"], rtol=1e-7)
     alone = md.advance(jax.tree_util.tree_map(lambda x: x[1], s0), config, 30, engine="numba")
     for x, y in zip(*(jax.tree_util.tree_leaves(s) for s in (alone, b))):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y)[1])  # a replica runs alone
@@ -307,8 +312,10 @@ def test_md_cli_json_and_seed():
     r = json.loads(out.stdout)
     keys = {"D0", "D0_err", "delta_star", "gamma0", "a2", "collisions", "wall_s",
             "collisions_per_s", "p_star", "collision_frequency", "theory_D0", "gamma0_err",
-            "a2_err", "params", "theory", "converged", "equilibration_s"}  # fmt: skip
+            "a2_err", "b2", "b2_err", "params", "theory", "converged",
+            "equilibration_s"}  # fmt: skip
     assert keys <= set(r) and r["collisions"] > 300
+    assert math.isfinite(r["b2"]) and r["b2_err"] > 0  # over the 2 replicas
     assert set(r["theory"]) == set(r["converged"]) - {"order", "settled", "converged"}
     assert r["params"]["n_sigma2"] == pytest.approx(0.2) and r["params"]["lam"] == 2.0
     assert json.loads(run_cli(*args).stdout)["D0"] == r["D0"]  # same seed, same numbers
@@ -468,10 +475,14 @@ def test_radial_profiles_of_a_uniform_gas_are_flat():
     gas temperature around tracers and around gas particles is T at every distance (velocities
     and positions are independent in equilibrium), the two density profiles agree, and beyond
     3σ the density is n: in every bin within 5 standard errors over the replicas, and the mean
-    square of those z below 2 (1.15 expected: Student's t of 15 degrees of freedom)."""
+    square of those z below 2 (1.15 expected: Student's t of 15 degrees of freedom). The
+    tracers' kurtosis b2 is that of equilibrium, 0 (to O(1/N) in a closed box), within 5
+    standard errors over the replicas (measured 0.004 ± 0.013; the mean of each sample's
+    kurtosis of its 8 tracers gave −0.104 ± 0.010, its bias −1/9)."""
     p = at(0.05, alpha=1.0, lam=4.0)
     kw = dict(particles=400, tracers=8, replicas=16, collision_times=30, equilibration=2, key=5)
     (r,), _, _ = md.run(p, **kw)
+    assert 0 < r["b2_err"] < 0.02 and abs(r["b2"]) < min(5 * r["b2_err"], 0.05), r["b2"]
     assert r["cloud_r"][0] == 1.125 and r["cloud_r"][-1] == 11.875  # contact to 12σ
     z = {
         "T tracer": (r["cloud_T_tracer"] - r["T"]) / r["cloud_T_tracer_err"],

@@ -27,7 +27,7 @@ else:  # Python 3.10
 
 from ..params import FIELDS, Params
 
-RESULTS_VERSION = 1
+RESULTS_VERSION = 2  # 2: b2 ± b2_err from the tracers' moments over every sample (MD, DSMC)
 """Bump when a jaxgran change alters what a run returns at the same options and seed: every
 task's content hash changes with it, so a store never serves results of an older version."""
 

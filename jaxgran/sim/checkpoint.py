@@ -23,8 +23,9 @@ import numpy as np
 from .._io import atomic
 from ..params import FIELDS
 
-FORMAT = 4  # 2: states of named sub-pytrees (jaxgran.sim); 3: the MD's radial profiles; 4: the
-# MD's gravity and walls (Model.gravity, Tally.walls, options.gravity)
+FORMAT = 5  # 2: states of named sub-pytrees (jaxgran.sim); 3: the MD's radial profiles; 4: the
+# MD's gravity and walls (Model.gravity, Tally.walls, options.gravity); 5: the tracer kurtosis
+# (Sums.b2)
 
 
 def _versions():

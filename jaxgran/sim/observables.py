@@ -148,28 +148,34 @@ def temperature(v2, mass=1.0):
 
 
 def kurtosis(v2, v4):
-    """a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) from the means ``v2`` = ⟨v²⟩ and ``v4`` = ⟨v⁴⟩."""
+    """a2 = ⟨v⁴⟩/(2⟨v²⟩²) − 1 (d = 2) from the means ``v2`` = ⟨v²⟩ and ``v4`` = ⟨v⁴⟩ (of the
+    tracers: b2)."""
     return v4 / (2.0 * v2**2) - 1.0
 
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class Sums:
-    """Running sums over the samples of T, T0 = γ0 T, T_mix = (N T + N0 T0)/(N + N0) and the
-    gas kurtosis a2."""
+    """Running sums over the samples of T, T0 = γ0 T, T_mix = (N T + N0 T0)/(N + N0), the
+    gas kurtosis a2 and the tracers' ⟨v0⁴⟩. The tracer kurtosis b2 is taken from the means
+    over the samples (:meth:`b2`), not summed per sample as a2 is: the kurtosis of one
+    sample of N0 speeds is biased by −1/(N0 + 1) (exponential v0², Dirichlet weights), −1/9
+    with 8 tracers, where a2's −1/(N + 1) over the gas is small."""
 
     samples: jax.Array
     T: jax.Array
     T0: jax.Array
     Tmix: jax.Array
     a2: jax.Array
+    v04: jax.Array
 
     @classmethod
     def zero(cls, dtype=None) -> Sums:
-        return cls(*(jnp.zeros((), dtype) for _ in range(5)))
+        return cls(*(jnp.zeros((), dtype) for _ in dataclasses.fields(cls)))
 
     def record(self, means, mass_ratio, particles, tracers) -> Sums:
-        """Add one sample from ``means`` = (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers)."""
+        """Add one sample from ``means`` = (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v0²⟩, ⟨v0⁴⟩ of the
+        tracers)."""
         T, a2 = temperature(means[0]), kurtosis(means[0], means[1])
         T0 = temperature(means[2], mass_ratio)
         return Sums(
@@ -178,7 +184,13 @@ class Sums:
             T0=self.T0 + T0,
             Tmix=self.Tmix + (particles * T + tracers * T0) / (particles + tracers),
             a2=self.a2 + a2,
+            v04=self.v04 + means[3],
         )
+
+    def b2(self, mass_ratio):
+        """The tracer kurtosis b2 = ⟨v0⁴⟩/(2⟨v0²⟩²) − 1 of the means over the samples (with
+        ⟨v0²⟩ = 2 T0/μ; the sums and ``mass_ratio`` host arrays of any, equal, batch axes)."""
+        return kurtosis(2.0 * self.T0 / (mass_ratio * self.samples), self.v04 / self.samples)
 
 
 def mean_free_time(phi):
@@ -237,8 +249,8 @@ def fit_D0(lag_times, msd: MSD, grid: LagGrid, tracers, *, T, mass_ratio, n_sigm
 def common_observables(s, config, tick, fit_from=0.2) -> dict:
     """What every simulator's ``measure`` reads alike from a state (one replica, or leading
     batch axes reduced over): D0* ± error from the MSD (:func:`fit_D0`; ``tick`` is the time
-    between observations), T, γ0 = T0/T, Δ* = Δ/√(2T), a2, the observed time, the MSD
-    curves."""
+    between observations), T, γ0 = T0/T, Δ* = Δ/√(2T), the gas and tracer kurtosis a2, b2
+    (means over the samples; errors over replicas), the observed time, the MSD curves."""
     samples = np.sum(s.sums.samples)
     T = float(np.sum(s.sums.T) / samples)
     D0, D0_err, lags, msd, msd_groups = fit_D0(
@@ -254,6 +266,8 @@ def common_observables(s, config, tick, fit_from=0.2) -> dict:
     # per replica (the leading axes of the sums), for standard errors as D0_err's
     each = lambda x: np.ravel(np.asarray(x, float))  # noqa: E731
     n_r = each(s.sums.samples)
+    per = jax.tree_util.tree_map(each, s.sums)
+    mu = each(np.broadcast_to(s.model.mass_ratio, np.shape(s.sums.T0)))
     return dict(
         D0=D0,
         D0_err=D0_err,
@@ -263,6 +277,8 @@ def common_observables(s, config, tick, fit_from=0.2) -> dict:
         delta_star=float(np.ravel(s.model.delta)[0]) / math.sqrt(2 * T),
         a2=float(np.sum(s.sums.a2) / samples),
         a2_err=float(standard_error(each(s.sums.a2) / n_r)),
+        b2=float(jax.tree_util.tree_map(np.sum, per).b2(mu[0])),
+        b2_err=float(standard_error(per.b2(mu))),
         time=float(np.ravel(s.time)[0]),
         lags=lags,
         msd=msd,
@@ -306,5 +322,5 @@ def check_observed(lagged, sums: Sums, grid: LagGrid, first, last):
         expect(x.origin_step == steps, f"the {name}'s time origins are not those of its ticks")
         expect(x.count == count, f"the {name}'s counts per lag do not fit its lag grid")
     expect(sums.samples == max(last - first + 1, 0), "the running sums' sample count is wrong")
-    for f in ("T", "T0", "Tmix", "a2"):
-        expect(np.isfinite(getattr(sums, f)), f"the running sum of {f} is not finite")
+    for name in (f.name for f in dataclasses.fields(Sums) if f.name != "samples"):
+        expect(np.isfinite(getattr(sums, name)), f"the running sum of {name} is not finite")

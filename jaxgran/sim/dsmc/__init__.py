@@ -29,9 +29,10 @@ They run the same step; they draw different random numbers, so they agree in dis
 
 Observables, stored without trajectories: tracer mean-square displacement on a log-spaced lag
 grid, averaged over tracers and time origins (separately for ``groups`` groups of tracers, for
-error bars), gas and tracer temperatures, the gas kurtosis a2, collision counts; and once per
-mean free time (a snapshot) the tracer kurtosis and histograms of c² = v²/(2T/m) for the gas
-and the tracers, the distributions that :mod:`jaxgran.sonine` predicts.
+error bars), gas and tracer temperatures, the gas and tracer kurtosis a2, b2, collision counts;
+and once per mean free time (a snapshot) the tracer kurtosis again and histograms of
+c² = v²/(2T/m) for the gas and the tracers, the distributions that :mod:`jaxgran.sonine`
+predicts.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ import numpy as np
 from ...params import Params
 from .. import driver
 from ..driver import Simulator, check_engine, results
-from ..observables import common_observables, standard_error
+from ..observables import common_observables
 from .jax_engine import step
 from .state import (
     BINS,
@@ -93,8 +94,8 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
 
 
 def _distributions(s: State) -> dict:
-    """The snapshot observables of :func:`measure`: the tracer kurtosis b2 (also under its
-    old name a2_tracer) with its standard error over replicas, and the densities of c²
+    """The snapshot observables of :func:`measure`: the tracer kurtosis of the snapshots alone
+    (``a2_tracer``; ``b2`` ± ``b2_err`` are every step's, as the MD's), and the densities of c²
     (``c2_bins`` edges; ``density_gas``, ``density_tracer``, normalized over [0, ∞) so that
     they compare with e^{−c²}[1 + Σ a_p S_p(c²)]), from ``snapshots`` snapshots (summed over
     replicas)."""
@@ -104,12 +105,8 @@ def _distributions(s: State) -> dict:
     width = C2_MAX / BINS
     sizes = np.array([s.v.shape[-2], s.vt.shape[-2]]) * max(snapshots, 1.0)
     density = counts / (sizes[:, None] * width)
-    b2 = float(np.sum(d.a2_tracer)) / snapshots if snapshots else float("nan")
-    each = np.ravel(np.asarray(d.a2_tracer, float)) / np.maximum(np.ravel(d.snapshots), 1)
     return dict(
-        a2_tracer=b2,
-        b2=b2,
-        b2_err=float(standard_error(each)),
+        a2_tracer=float(np.sum(d.a2_tracer)) / snapshots if snapshots else float("nan"),
         snapshots=snapshots,
         c2_bins=np.linspace(0.0, C2_MAX, BINS + 1),
         density_gas=density[0],

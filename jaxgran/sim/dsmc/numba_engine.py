@@ -24,10 +24,12 @@ import numpy as np
 
 from ...collisions import impulse
 from ..driver import flatten_batch, unflatten_batch
+from ..observables import kurtosis
 from .state import BINS, C2_MAX, Config, State
 
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 _impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
+_kurtosis = _jit(inline="always")(kurtosis)  # the one kurtosis, of .observables
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
@@ -133,7 +135,7 @@ def _snapshot(s, N):
     N0 = P - N
     mean_g, mean_t = s2[0] / N, s2[2] / N0
     s.snapshots[0] += 1.0
-    s.a2_tracer[0] += (v4t / N0) / (2.0 * mean_t**2) - 1.0
+    s.a2_tracer[0] += _kurtosis(mean_t, v4t / N0)
     for p in range(P):
         v2 = vel[p, 0] ** 2 + vel[p, 1] ** 2
         species = 1 if p >= N else 0
@@ -185,9 +187,12 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
         s.gg[0] += hits_gg
         s.tg[0] += hits_tg
         s.bad[0] += bad
+        v4t = 0.0
         for i in range(N0):  # free flight with the new velocities
             s.rt[i, 0] += vel[N + i, 0] * dt
             s.rt[i, 1] += vel[N + i, 1] * dt
+            v2i = vel[N + i, 0] ** 2 + vel[N + i, 1] ** 2
+            v4t += v2i * v2i
         if k % spc == 0:
             _snapshot(s, N)
         _record_msd(k, s.rt, s.origin_r, s.origin_step, s.msd_sum, s.msd_count, matches, e)
@@ -197,7 +202,8 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
         s.T[0] += T
         s.T0[0] += T0
         s.Tmix[0] += (N * T + N0 * T0) / (N + N0)
-        s.a2[0] += v4 / (2.0 * v2**2) - 1.0
+        s.a2[0] += _kurtosis(v2, v4)
+        s.v04[0] += v4t / N0
 
 
 FIELDS = {  # Replica field: the State leaf it views
@@ -209,7 +215,7 @@ FIELDS = {  # Replica field: the State leaf it views
     "origin_r": ("msd", "origin_r"), "origin_step": ("msd", "origin_step"),
     "msd_sum": ("msd", "sum"), "msd_count": ("msd", "count"),
     "samples": ("sums", "samples"), "T": ("sums", "T"), "T0": ("sums", "T0"),
-    "Tmix": ("sums", "Tmix"), "a2": ("sums", "a2"),
+    "Tmix": ("sums", "Tmix"), "a2": ("sums", "a2"), "v04": ("sums", "v04"),
     "snapshots": ("distributions", "snapshots"), "a2_tracer": ("distributions", "a2_tracer"),
     "histogram": ("distributions", "histogram"),
 }  # fmt: skip
@@ -226,7 +232,8 @@ def _replicas(batch, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
         s = Replica(b.vel[r], b.rt[r], b.bound[r], b.moments[r], b.carry[r], b.key[r], b.step[r],
                     b.time[r], b.gg[r], b.tg[r], b.bad[r], b.origin_r[r], b.origin_step[r],
                     b.msd_sum[r], b.msd_count[r], b.samples[r], b.T[r], b.T0[r], b.Tmix[r],
-                    b.a2[r], b.snapshots[r], b.a2_tracer[r], b.histogram[r])  # fmt: skip
+                    b.a2[r], b.v04[r], b.snapshots[r], b.a2_tracer[r],
+                    b.histogram[r])  # fmt: skip
         _replica(s, mdl[r], N, Kg, Kt, kick, spc, matches, e, n_steps)
 
 

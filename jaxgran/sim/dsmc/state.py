@@ -288,9 +288,11 @@ def snapshot(s: State, config: Config) -> State:
 
 
 def observe(s: State, config: Config) -> State:
-    """Sample the observables after step ``s.step``: the MSD and the running sums."""
-    N, N0, mom = config.particles, config.tracers, s.particles.moments
-    means = (mom[0] / N, mom[1] / N, mom[2] / N0)
+    """Sample the observables after step ``s.step``: the MSD and the running sums (the
+    tracers' ⟨v0⁴⟩ from their velocities, which no collision keeps a running sum of)."""
+    N, N0, mom, vt = config.particles, config.tracers, s.particles.moments, s.vt
+    v02 = vt[:, 0] ** 2 + vt[:, 1] ** 2
+    means = (mom[0] / N, mom[1] / N, mom[2] / N0, jnp.mean(v02**2))
     return dataclasses.replace(
         s,
         msd=s.msd.record(s.step, s.particles.rt, config),

@@ -25,8 +25,8 @@ Two engines advance the same :class:`State` (:func:`advance`): ``"numba"``
 replicas in parallel threads) and ``"jax"`` (:mod:`.jax_engine`: traceable, one ``vmap``-ped
 event per replica per loop iteration, the default on an accelerator). Every
 1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
-(the same lag grid and time origins as the DSMC), with the gas and tracer temperatures, the
-kurtosis a2, and the collisional virial W = Σ r_ij·Δp_i that gives the pressure; at each
+(the same lag grid and time origins as the DSMC), with the gas and tracer temperatures and
+kurtosis (a2, b2), and the collisional virial W = Σ r_ij·Δp_i that gives the pressure; at each
 time origin, the radial profiles of the gas around the tracers and around a few gas
 particles (:class:`.state.Cloud`: is the tracer dressed by a hotter, thinner cloud?).
 
@@ -203,8 +203,8 @@ def column_profiles(s: State, config: Config) -> dict:
 def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     """Observables of one replica (or of a state with leading batch axes, reduced over them):
     the MSD curve and D0* from its long-time slope (:func:`jaxgran.sim.observables.fit_D0`),
-    the gas and tracer temperatures, a2, collision counts and frequency (with the Enskog value
-    √(2π) χ n σ √(2T/m) at the measured T), and the reduced pressure
+    the gas and tracer temperatures, a2 and b2, collision counts and frequency (with the
+    Enskog value √(2π) χ n σ √(2T/m) at the measured T), and the reduced pressure
     p* = P/(n_tot T_mix) = 1 + W/(2 t P T_mix) from the virial W = Σ r_ij·Δp_i (d = 2,
     n_tot and T_mix of all P disks; for the pure gas this is Eq. 1.16's p*); and the tracer
     VACF ⟨v0(0)·v0(t)⟩ (``vacf`` on ``vacf_lags``) with its Green–Kubo D0*(t) = (1/2)∫₀^t VACF,

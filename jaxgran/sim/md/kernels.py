@@ -103,11 +103,14 @@ def profile(r, v2, centres, box, config: Config):
 def record(s: State, config: Config, tracers, means, histogram, column=None) -> State:
     """Add one sample to the MSD, the VACF, the running sums and the radial profiles (both
     engines): the tracers' unwrapped positions and velocities ``tracers`` (N0, 4), ``means`` =
-    (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers) and the :func:`profile` of each kind of
-    centre ``histogram`` (2, 2, cloud_bins) (used at time origins only); between walls, the
-    histogram in y ``column`` (5, column_bins) to the :class:`.state.Column`."""
+    (⟨v²⟩, ⟨v⁴⟩ of the gas, ⟨v²⟩ of the tracers; the tracers' ⟨v⁴⟩ is taken here, from
+    ``tracers``) and the :func:`profile` of each kind of centre ``histogram`` (2, 2,
+    cloud_bins) (used at time origins only); between walls, the histogram in y ``column``
+    (5, column_bins) to the :class:`.state.Column`."""
     if s.column is not None:
         s = dataclasses.replace(s, column=s.column.record(column))
+    v02 = tracers[:, 2] ** 2 + tracers[:, 3] ** 2
+    means = (means[0], means[1], means[2], jnp.mean(v02**2))
     return dataclasses.replace(
         s,
         msd=s.msd.record(s.tick, tracers[:, :2], config),
