@@ -81,7 +81,7 @@ def test_running_moments_and_speed_bounds_follow_the_velocities(engine):
     cfg, s0, s = small_run(dilute(alpha=0.7, mass_ratio=2.0, lam=2.0), engine, steps=321)
     v2 = np.sum(np.asarray(s.vel) ** 2, 1)
     N, bound = cfg.particles, s.particles.speed2_bound
-    exact = [v2[:N].sum(), np.sum(v2[:N] ** 2), v2[N:].sum()]
+    exact = [v2[:N].sum(), np.sum(v2[:N] ** 2), v2[N:].sum(), np.sum(v2[N:] ** 2)]
     np.testing.assert_allclose(s.particles.moments, exact, rtol=1e-11)
     # (to the last bit: XLA may round |v|² = vx² + vy² with a fused multiply-add)
     assert bound[0] >= v2[:N].max() * (1 - 1e-15) and bound[1] >= v2[N:].max() * (1 - 1e-15)
@@ -159,10 +159,10 @@ def test_same_candidates_as_a_sequential_loop(kick):
     np.testing.assert_allclose(vel, V, rtol=1e-13, atol=1e-14)
     expected = np.array([float(m.rate_gg) * w, float(m.rate_tg) * w0]) + [0.7, 0.2]
     np.testing.assert_allclose(carry, expected - n, rtol=1e-12)
-    # the running moments (Σ|v|², Σ|v|⁴ of the gas, Σ|v|² of the tracers) follow the velocities
+    # the running moments (Σ|v|², Σ|v|⁴ of the gas and of the tracers) follow the velocities
     v2, v2_0 = np.sum(V**2, 1), np.sum(np.asarray(s.vel) ** 2, 1)
     change = [np.sum(v2[:N] - v2_0[:N]), np.sum(v2[:N] ** 2 - v2_0[:N] ** 2)]
-    change += [np.sum(v2[N:] - v2_0[N:])]
+    change += [np.sum(v2[N:] - v2_0[N:]), np.sum(v2[N:] ** 2 - v2_0[N:] ** 2)]
     np.testing.assert_allclose(tally.moments, change, rtol=1e-10)
 
 
@@ -177,7 +177,7 @@ def test_numba_candidate_kernel_equals_the_jax_rounds(kick):
 
     s, cfg, (vel, tally, _), (w, w0), _, candidates = long_step(kick, (0.0, 0.0), 7)
     m, N = s.model, cfg.particles
-    V, acc, hits, bad = np.array(s.vel), np.zeros(5), [0, 0], 0
+    V, acc, hits, bad = np.array(s.vel), np.zeros(6), [0, 0], 0
     for kind, a, b, u in candidates:
         maj = w if kind == 0 else w0
         coefs = (
@@ -191,8 +191,8 @@ def test_numba_candidate_kernel_equals_the_jax_rounds(kick):
     assert hits[0] > 3 and hits[1] > 0
     assert (hits[0], hits[1], bad) == (int(tally.gg), int(tally.tg), int(tally.bad))
     np.testing.assert_allclose(V, np.asarray(vel), rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(acc[:3], tally.moments, rtol=1e-11)
-    np.testing.assert_allclose(acc[3:], tally.speed2, rtol=1e-12)
+    np.testing.assert_allclose(acc[:4], tally.moments, rtol=1e-11)
+    np.testing.assert_allclose(acc[4:], tally.speed2, rtol=1e-12)
 
 
 @pytest.mark.slow  # long statistics; .ci/run runs it
@@ -384,7 +384,7 @@ def test_dsmc_cli_json_and_seed():
     }
     assert keys <= set(r) and r["collisions"] > 1000 and r["engine"] == "numba"
     assert r["gamma0_err"] > 0 and r["a2_err"] > 0 and r["b2_err"] > 0  # over the 2 replicas
-    # b2 ± b2_err from every step's moments, as the MD's; a2_tracer: the snapshots' alone
+    # b2 ± b2_err from every step's running moments, as the MD's; a2_tracer: the snapshots
     assert abs(r["b2"] - r["converged"]["b2"]) < 5 * r["b2_err"] and math.isfinite(r["a2_tracer"])
     # the same run with --phi for --density: same seed, same numbers
     phi = float(jg.solid_fraction(0.2))

@@ -23,8 +23,8 @@ SHARDED = {
 DSMC_CHECKS = (
     "assert s.vel.dtype == np.float32 and int(s.tally.violations) == 0\n"
     "m = s.particles.moments; v2 = np.sum(np.asarray(s.vel, float) ** 2, 1)\n"
-    "np.testing.assert_allclose(m, [v2[:300].sum(), (v2[:300] ** 2).sum(), v2[300:].sum()],"
-    " rtol=1e-4)\n"
+    "np.testing.assert_allclose(m, [v2[:300].sum(), (v2[:300] ** 2).sum(), v2[300:].sum(),"
+    " (v2[300:] ** 2).sum()], rtol=1e-4)\n"
     "floats = jax.tree_util.tree_leaves(s)\n"
 )
 FLOAT32 = {

@@ -55,7 +55,7 @@ class StepTally(NamedTuple):
     gg: jax.Array  # gas-gas collisions
     tg: jax.Array  # tracer-gas collisions
     bad: jax.Array  # candidates whose |g| exceeded the majorant
-    moments: jax.Array  # (3,) change of State.moments
+    moments: jax.Array  # (4,) change of State.moments
     speed2: jax.Array  # (2,) largest new |v|² of the gas and of the tracers
 
 
@@ -152,6 +152,7 @@ def _tally(seen, cand, config: Config) -> StepTally:
                 jnp.sum(jnp.where(gas, d2, 0.0)),
                 jnp.sum(jnp.where(gas, d4, 0.0)),
                 jnp.sum(jnp.where(gas, 0.0, d2)),
+                jnp.sum(jnp.where(gas, 0.0, d4)),
             ]
         ),
         jnp.stack([jnp.max(jnp.where(gas, top, 0.0)), jnp.max(jnp.where(gas, 0.0, top))]),
@@ -231,7 +232,7 @@ def _collide_all(s: State, config: Config, key, axes=()):
         )
         return V, c + 1, tally
 
-    i, f = jnp.zeros((), jnp.int32), jnp.zeros(3, s.particles.vel.dtype)
+    i, f = jnp.zeros((), jnp.int32), jnp.zeros(4, s.particles.vel.dtype)
     V, _, tally = jax.lax.while_loop(
         lambda x: _any(x[1] < chunks, axes),
         chunk,

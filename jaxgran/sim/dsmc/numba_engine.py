@@ -62,8 +62,8 @@ def _candidate(vel, a, b, r, w, alpha, delta, M, Mb, N, acc):
     """Try candidate (a, b) with u·w = ``r``: accept if r < |g|, then σ̂ from
     Θ(σ̂·g)(σ̂·g) (x = 2r/|g| − 1) and the collision v_a −= M j σ̂, v_b += Mb j σ̂ (Mb = 0:
     b unchanged), written as v + (v' − v) like the JAX engine's scatter-add. ``acc``
-    accumulates Δ Σ|v|², Δ Σ|v|⁴ (gas), Δ Σ|v|² (tracers) and the largest new |v|² of each.
-    Returns 1 if accepted, plus 2 if |g| exceeded the majorant."""
+    accumulates Δ Σ|v|², Δ Σ|v|⁴ (gas), Δ Σ|v|², Δ Σ|v|⁴ (tracers) and the largest new |v|²
+    of each. Returns 1 if accepted, plus 2 if |g| exceeded the majorant."""
     g0, g1 = vel[a, 0] - vel[b, 0], vel[a, 1] - vel[b, 1]
     speed = math.sqrt(g0 * g0 + g1 * g1)
     bad = 2 if speed > w else 0
@@ -85,10 +85,11 @@ def _candidate(vel, a, b, r, w, alpha, delta, M, Mb, N, acc):
         if p < N:
             acc[0] += new - old
             acc[1] += new * new - old * old
-            acc[3] = max(acc[3], new)
+            acc[4] = max(acc[4], new)
         else:
             acc[2] += new - old
-            acc[4] = max(acc[4], new)
+            acc[3] += new * new - old * old
+            acc[5] = max(acc[5], new)
     return 1 + bad
 
 
@@ -117,9 +118,8 @@ def _snapshot(s, N):
     """:func:`jaxgran.sim.dsmc.state.snapshot`: exact moments and speed bounds, tracer kurtosis
     and the c² histograms."""
     vel, P = s.vel, s.vel.shape[0]
-    s2 = np.zeros(3)
+    s2 = np.zeros(4)
     top = np.zeros(2)
-    v4t = 0.0
     for p in range(P):
         v2 = vel[p, 0] ** 2 + vel[p, 1] ** 2
         if p < N:
@@ -128,14 +128,14 @@ def _snapshot(s, N):
             top[0] = max(top[0], v2)
         else:
             s2[2] += v2
-            v4t += v2 * v2
+            s2[3] += v2 * v2
             top[1] = max(top[1], v2)
     s.bound[:] = top
     s.moments[:] = s2
     N0 = P - N
     mean_g, mean_t = s2[0] / N, s2[2] / N0
     s.snapshots[0] += 1.0
-    s.a2_tracer[0] += _kurtosis(mean_t, v4t / N0)
+    s.a2_tracer[0] += _kurtosis(mean_t, s2[3] / N0)
     for p in range(P):
         v2 = vel[p, 0] ** 2 + vel[p, 1] ** 2
         species = 1 if p >= N else 0
@@ -150,7 +150,7 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
     alpha, alpha0, M, M0, delta, delta0, dt, rate_gg, rate_tg, mass_ratio = mdl
     vel, N0 = s.vel, s.rt.shape[0]
     seed = _mix((np.uint64(s.key[0]) << _S32) | np.uint64(s.key[1]))
-    acc = np.zeros(5)
+    acc = np.zeros(6)
     for _ in range(n_steps):
         base = _word(seed, s.step[0])  # this step's stream
         w = 2.0 * math.sqrt(s.bound[0]) + 2.0 * delta
@@ -178,8 +178,8 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
                 out = _candidate(vel, a, b, r, w0, alpha0, delta0, M, M0 if kick else 0.0, N, acc)
                 hits_tg += out & 1
                 bad += out >> 1
-        s.bound[0], s.bound[1] = max(s.bound[0], acc[3]), max(s.bound[1], acc[4])
-        for q in range(3):
+        s.bound[0], s.bound[1] = max(s.bound[0], acc[4]), max(s.bound[1], acc[5])
+        for q in range(4):
             s.moments[q] += acc[q]
         k = s.step[0] + 1
         s.step[0] = k
@@ -187,12 +187,9 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
         s.gg[0] += hits_gg
         s.tg[0] += hits_tg
         s.bad[0] += bad
-        v4t = 0.0
         for i in range(N0):  # free flight with the new velocities
             s.rt[i, 0] += vel[N + i, 0] * dt
             s.rt[i, 1] += vel[N + i, 1] * dt
-            v2i = vel[N + i, 0] ** 2 + vel[N + i, 1] ** 2
-            v4t += v2i * v2i
         if k % spc == 0:
             _snapshot(s, N)
         _record_msd(k, s.rt, s.origin_r, s.origin_step, s.msd_sum, s.msd_count, matches, e)
@@ -203,7 +200,7 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
         s.T0[0] += T0
         s.Tmix[0] += (N * T + N0 * T0) / (N + N0)
         s.a2[0] += _kurtosis(v2, v4)
-        s.v04[0] += v4t / N0
+        s.v04[0] += s.moments[3] / N0
 
 
 FIELDS = {  # Replica field: the State leaf it views

@@ -57,7 +57,7 @@ class Particles:
     vel: jax.Array  # (N + N0, 2) velocities: gas 0..N-1, then the tracers
     rt: jax.Array  # (N0, 2) unwrapped tracer positions
     speed2_bound: jax.Array  # (2,) bounds on the largest |v|² of the gas and of the tracers
-    moments: jax.Array  # (3,) Σ|v|², Σ|v|⁴ of the gas, Σ|v|² of the tracers
+    moments: jax.Array  # (4,) Σ|v|², Σ|v|⁴ of the gas, Σ|v|², Σ|v|⁴ of the tracers
 
 
 @jax.tree_util.register_dataclass
@@ -256,12 +256,14 @@ def fresh(s: State, config: Config) -> State:
 def exact_sums(vel, config) -> dict:
     """The :class:`Particles` fields that collisions keep up to date, computed afresh from
     ``vel``: the largest |v|² of the gas and of the tracers (``speed2_bound``), Σ|v|² and Σ|v|⁴
-    over the gas and Σ|v|² over the tracers (``moments``)."""
+    over the gas and over the tracers (``moments``)."""
     v2 = vel[:, 0] ** 2 + vel[:, 1] ** 2
     gas_v2, tracer_v2 = v2[: config.particles], v2[config.particles :]
     return dict(
         speed2_bound=jnp.stack([jnp.max(gas_v2), jnp.max(tracer_v2)]),
-        moments=jnp.stack([jnp.sum(gas_v2), jnp.sum(gas_v2**2), jnp.sum(tracer_v2)]),
+        moments=jnp.stack(
+            [jnp.sum(gas_v2), jnp.sum(gas_v2**2), jnp.sum(tracer_v2), jnp.sum(tracer_v2**2)]
+        ),
     )
 
 
@@ -288,11 +290,9 @@ def snapshot(s: State, config: Config) -> State:
 
 
 def observe(s: State, config: Config) -> State:
-    """Sample the observables after step ``s.step``: the MSD and the running sums (the
-    tracers' ⟨v0⁴⟩ from their velocities, which no collision keeps a running sum of)."""
-    N, N0, mom, vt = config.particles, config.tracers, s.particles.moments, s.vt
-    v02 = vt[:, 0] ** 2 + vt[:, 1] ** 2
-    means = (mom[0] / N, mom[1] / N, mom[2] / N0, jnp.mean(v02**2))
+    """Sample the observables after step ``s.step``: the MSD and the running sums."""
+    N, N0, mom = config.particles, config.tracers, s.particles.moments
+    means = (mom[0] / N, mom[1] / N, mom[2] / N0, mom[3] / N0)
     return dataclasses.replace(
         s,
         msd=s.msd.record(s.step, s.particles.rt, config),
