@@ -25,7 +25,7 @@ from ..params import FIELDS
 
 FORMAT = 5  # 2: states of named sub-pytrees (jaxgran.sim); 3: the MD's radial profiles; 4: the
 # MD's gravity and walls (Model.gravity, Tally.walls, options.gravity); 5: the MD's box of any
-# height (Model.height, Model.cell_y, options.height)
+# height (Model.height, Model.cell_y, options.height) and the tracers' ⟨v0⁴⟩ (Sums.v04)
 
 
 def _versions():
