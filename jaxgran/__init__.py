@@ -19,6 +19,7 @@ from . import (
     sim,
     sonine,
     tracer,
+    tracer_transport,
     transport,
 )
 from ._cache import enable_compilation_cache
@@ -162,6 +163,7 @@ __all__ = [
     "thermal_diffusion_factor",
     "theta",
     "tracer",
+    "tracer_transport",
     "transport",
     "X0",
     "Y0",

@@ -238,6 +238,29 @@ def transfer_moments(alpha, delta_star, a=(), da=(), K: int = 1):
     return pair.mean(dpsi * (F1 * s2)), pair.mean(dpsi * (F1 * F2)), flux / root, bulk / root
 
 
+def _response(alpha, phi, m, K: int):
+    """The Sonine coefficients (α_k, α_k^𝓒), k = 1..K, of the gas's 𝓐 and 𝓒 (units 1/ν:
+    𝓐 = f_M V Σ_k (α_k/ν) L_k^{(1)}(c²)) on the manifold ``m`` of
+    :func:`jaxgran.sonine.manifold` (its gas part), and (matrix, rate, source_T) of the
+    ∇ln T system with the heat-flux moments (Q_k, bulk) of :func:`transfer_moments`."""
+    dtype = m.delta_star.dtype
+    chi = gas.chi(phi)
+    y = phi * chi
+    matrix = chi * heat_matrix(alpha, m.delta_star, m.a, K)
+    rate = 0.25 * m.delta_dzeta  # ½ (½Δ*dζ*/dΔ*) times (k + 1), below; ζ* holds χ
+    norm = jnp.arange(2, K + 2, dtype=dtype)
+    dp_dT = gas.dp_dT(alpha, phi, m.delta_star)
+    dp_dn = gas.dp_dn(alpha, phi, m.delta_star)
+    source_T, source_n = _sources(m.a, m.da, K, dtype, dp_dT, dp_dn)
+    transfer_T, transfer_n, flux, bulk = transfer_moments(alpha, m.delta_star, m.a, m.da, K)
+    gradient_chi = 1.0 + 0.5 * log_derivative(gas.chi, phi) / chi
+    source_T = source_T + (2.0 / math.pi) * y * transfer_T[1:]
+    source_n = source_n + (2.0 / math.pi) * y * gradient_chi * transfer_n[1:]
+    coef_T = jnp.linalg.solve(matrix + jnp.diag(rate * norm), source_T)
+    coef_n = jnp.linalg.solve(matrix, source_n)
+    return coef_T, coef_n, (matrix, rate, source_T, flux, bulk)
+
+
 def _static(**kw):
     return field(metadata=dict(static=True), **kw)
 
@@ -274,21 +297,9 @@ def heat_flux(alpha, K: int = 4, P: int = 4, phi=0.0) -> HeatFlux:
     """
     p = Params(alpha=alpha, alpha0=alpha, phi=phi)
     m = sonine.manifold(p, P, 1)
-    dtype = m.delta_star.dtype
     chi = gas.chi(phi)
     y = phi * chi
-    matrix = chi * heat_matrix(alpha, m.delta_star, m.a, K)
-    rate = 0.25 * m.delta_dzeta  # ½ (½Δ*dζ*/dΔ*) times (k + 1), below; ζ* holds χ
-    norm = jnp.arange(2, K + 2, dtype=dtype)
-    dp_dT = gas.dp_dT(alpha, phi, m.delta_star)
-    dp_dn = gas.dp_dn(alpha, phi, m.delta_star)
-    source_T, source_n = _sources(m.a, m.da, K, dtype, dp_dT, dp_dn)
-    transfer_T, transfer_n, flux, bulk = transfer_moments(alpha, m.delta_star, m.a, m.da, K)
-    gradient_chi = 1.0 + 0.5 * log_derivative(gas.chi, phi) / chi
-    source_T = source_T + (2.0 / math.pi) * y * transfer_T[1:]
-    source_n = source_n + (2.0 / math.pi) * y * gradient_chi * transfer_n[1:]
-    coef_T = jnp.linalg.solve(matrix + jnp.diag(rate * norm), source_T)
-    coef_n = jnp.linalg.solve(matrix, source_n)
+    coef_T, coef_n, (matrix, rate, source_T, flux, bulk) = _response(alpha, phi, m, K)
     first = source_T[0] / (matrix[0, 0] + rate * 2.0)
     factor = math.sqrt(math.pi / 2.0)
     transfer = y * flux
