@@ -105,7 +105,15 @@ from ._record import Record, entry
 from .checks import checked
 from .params import Params
 
-__all__ = ["HeatFlux", "cooling_rate", "heat_flux", "heat_matrix", "transfer_moments"]
+__all__ = [
+    "PRESSURES",
+    "HeatFlux",
+    "cooling_rate",
+    "heat_flux",
+    "heat_matrix",
+    "pressure_derivatives",
+    "transfer_moments",
+]
 
 
 def _rule(degree: int, dtype):
@@ -238,7 +246,29 @@ def transfer_moments(alpha, delta_star, a=(), da=(), K: int = 1):
     return pair.mean(dpsi * (F1 * s2)), pair.mean(dpsi * (F1 * F2)), flux / root, bulk / root
 
 
-def _response(alpha, phi, m, K: int):
+PRESSURES = ("paper", "enskog")
+"""The pressure p* in the sources' p_T = (1/n)∂p/∂T and ξ = (1/T)∂p/∂n: ``"paper"``, Eq.
+(1.13.1b) (the Maxwellian Enskog pressure) at the order-P Δ*; ``"enskog"``, the Enskog
+pressure of the order-P f^(0) itself, read off the momentum test equations (j = 0):
+p_T = 1 − (4/π)φχ √(2π)E[F1 s_T2 Δψ_0], ξ = 1 − (4/π)φχ(1 + ½φ∂_φ ln χ) √(2π)E[F1 F2 Δψ_0],
+so that momentum is conserved exactly at every order (equal to "paper" when P = 1)."""
+
+
+def pressure_derivatives(alpha, phi, m, pressure: str = "paper"):
+    """(p_T, ξ) = ((1/n)∂p/∂T, (1/T)∂p/∂n) on the manifold ``m`` (:func:`sonine.manifold`)
+    with the pressure of :data:`PRESSURES`."""
+    if pressure not in PRESSURES:
+        raise ValueError(f"pressure must be one of {PRESSURES}, got {pressure!r}")
+    if pressure == "paper":
+        return gas.dp_dT(alpha, phi, m.delta_star), gas.dp_dn(alpha, phi, m.delta_star)
+    chi = gas.chi(phi)
+    transfer_T, transfer_n, _, _ = transfer_moments(alpha, m.delta_star, m.a, m.da, 1)
+    gradient_chi = 1.0 + 0.5 * log_derivative(gas.chi, phi) / chi
+    y = (4.0 / math.pi) * phi * chi
+    return 1.0 - y * transfer_T[0], 1.0 - y * gradient_chi * transfer_n[0]
+
+
+def _response(alpha, phi, m, K: int, pressure: str = "paper"):
     """The Sonine coefficients (α_k, α_k^𝓒), k = 1..K, of the gas's 𝓐 and 𝓒 (units 1/ν:
     𝓐 = f_M V Σ_k (α_k/ν) L_k^{(1)}(c²)) on the manifold ``m`` of
     :func:`jaxgran.sonine.manifold` (its gas part), and (matrix, rate, source_T) of the
@@ -249,8 +279,7 @@ def _response(alpha, phi, m, K: int):
     matrix = chi * heat_matrix(alpha, m.delta_star, m.a, K)
     rate = 0.25 * m.delta_dzeta  # ½ (½Δ*dζ*/dΔ*) times (k + 1), below; ζ* holds χ
     norm = jnp.arange(2, K + 2, dtype=dtype)
-    dp_dT = gas.dp_dT(alpha, phi, m.delta_star)
-    dp_dn = gas.dp_dn(alpha, phi, m.delta_star)
+    dp_dT, dp_dn = pressure_derivatives(alpha, phi, m, pressure)
     source_T, source_n = _sources(m.a, m.da, K, dtype, dp_dT, dp_dn)
     transfer_T, transfer_n, flux, bulk = transfer_moments(alpha, m.delta_star, m.a, m.da, K)
     gradient_chi = 1.0 + 0.5 * log_derivative(gas.chi, phi) / chi
@@ -283,11 +312,11 @@ class HeatFlux(Record):
     P: int = _static()
 
 
-@checked(compiled=True, static_argnames=("K", "P"))
-def heat_flux(alpha, K: int = 4, P: int = 4, phi=0.0) -> HeatFlux:
+@checked(compiled=True, static_argnames=("K", "P", "pressure"))
+def heat_flux(alpha, K: int = 4, P: int = 4, phi=0.0, pressure: str = "paper") -> HeatFlux:
     """κ* and μ* of the Δ-model gas in its HSS at solid fraction φ (Enskog; φ = 0: dilute),
     𝓐 and 𝓒 at Sonine order K with the order-P HSS f^(0) and its slow-manifold slopes
-    (module docstring).
+    (module docstring), p_T and ξ from the ``pressure`` of :data:`PRESSURES`.
 
     >>> round(float(heat_flux(1.0, K=1, P=1).kappa), 6)  # the elastic first-Sonine value
     1.0
@@ -299,7 +328,7 @@ def heat_flux(alpha, K: int = 4, P: int = 4, phi=0.0) -> HeatFlux:
     m = sonine.manifold(p, P, 1)
     chi = gas.chi(phi)
     y = phi * chi
-    coef_T, coef_n, (matrix, rate, source_T, flux, bulk) = _response(alpha, phi, m, K)
+    coef_T, coef_n, (matrix, rate, source_T, flux, bulk) = _response(alpha, phi, m, K, pressure)
     first = source_T[0] / (matrix[0, 0] + rate * 2.0)
     factor = math.sqrt(math.pi / 2.0)
     transfer = y * flux

@@ -16,9 +16,10 @@ slope along the slow manifold, :func:`jaxgran.sonine.manifold`'s ``delta_dzeta``
 
 p_T = (1/n)∂p/∂T = p* − ½Δ*∂p*/∂Δ* and ξ = (1/T)∂p/∂n = p* + φ∂p*/∂φ (Eq. 1.13.1b by autodiff
 at the order-P Δ*, :func:`jaxgran.gas.dp_dT`, :func:`jaxgran.gas.dp_dn`, as in
-:mod:`jaxgran.gas_transport`), c_μ = (1+ω)^{-2} ∂(μ0/T)/∂φ / χ0 with the paper's μ0 (Eq. 4.13,
-:func:`jaxgran.tracer.dmu0_dphi`), and n∂_n f0^(0) = 0 (the HSS does not depend on φ, and
-f0^(0) ∝ n0). The gravity term cancels against ∂_t^(1)U = −∇p/ρ + g. With
+:mod:`jaxgran.gas_transport`; or the Enskog pressure of the order-P f^(0),
+:data:`jaxgran.gas_transport.PRESSURES`), c_μ = (1+ω)^{-2} ∂(μ0/T)/∂φ / χ0 with the paper's
+μ0 (Eq. 4.13, :func:`jaxgran.tracer.dmu0_dphi`), and n∂_n f0^(0) = 0 (the HSS does not
+depend on φ, and f0^(0) ∝ n0). The gravity term cancels against ∂_t^(1)U = −∇p/ρ + g. With
 f0^(0) = f0M(T0) F0(c0²), F0 = 1 + Σ_p b_p S_p, c0 = V/v_t, v_t = √(2T0/m0), T0 = γ0 T:
 
     T∂_T f0^(0) = f0M s0_T,  s0_T = τ[(c0² − 1)F0 − c0²F0′] − ½ Σ_p (Δ̃*∂b_p/∂Δ̃*) S_p,
@@ -72,7 +73,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import gas, gas_transport, sonine, tracer
+from . import gas_transport, sonine, tracer
 from ._record import Record, entry
 from .checks import checked
 from .params import Params
@@ -141,15 +142,14 @@ def moments(p: Params, m: sonine.Manifold, K: int = 1):
     return transfer, common * mean(gas_vector)
 
 
-def _coefficients(p: Params, K: int, P: int, P0: int, response: bool):
+def _coefficients(p: Params, K: int, P: int, P0: int, response: bool, pressure: str):
     """D0*, D_T*, D*, Λ and the Sonine coefficients (x, y, β) at orders (K, P, P0), with the
     largest HSS/manifold residual."""
     m = sonine.manifold(p, P, P0)
     dtype = m.delta_star.dtype
     d0 = p.lam * m.delta_star
     theta = p.mass_ratio / m.gamma0
-    dp_dT = gas.dp_dT(p.alpha, p.phi, m.delta_star)
-    xi = gas.dp_dn(p.alpha, p.phi, m.delta_star)
+    dp_dT, xi = gas_transport.pressure_derivatives(p.alpha, p.phi, m, pressure)
     matrix = sonine.diffusion_matrix(p, m.gamma0, m.a, K, d0)
     beta = jnp.linalg.solve(matrix, sonine._diffusion_source(m.b, K, dtype))
     S, C = _streaming(m, theta, dp_dT, xi, K, dtype)
@@ -160,7 +160,7 @@ def _coefficients(p: Params, K: int, P: int, P0: int, response: bool):
     S = S + transfer[:, 0]
     C = C + c_mu * transfer[:, 1]
     if response and K > 1:
-        coef_T, coef_n, _ = gas_transport._response(p.alpha, p.phi, m, K - 1)
+        coef_T, coef_n, _ = gas_transport._response(p.alpha, p.phi, m, K - 1, pressure)
         S, C = S + W @ coef_T, C + W @ coef_n
     rate = 0.5 * m.delta_dzeta * jnp.arange(1, K + 1, dtype=dtype)
     x = jnp.linalg.solve(matrix + jnp.diag(rate), S)
@@ -219,9 +219,14 @@ class Diffusion(Record):
         ]
 
 
-@checked(compiled=True, static_argnames=("K", "P", "P0", "gas_response"))
+@checked(compiled=True, static_argnames=("K", "P", "P0", "gas_response", "pressure"))
 def diffusion(
-    p: Params, K: int = 4, P: int | None = None, P0: int | None = None, gas_response: bool = True
+    p: Params,
+    K: int = 4,
+    P: int | None = None,
+    P0: int | None = None,
+    gas_response: bool = True,
+    pressure: str = "paper",
 ) -> Diffusion:
     """D_T*, D*, Λ (and D0*) of the tracer at Sonine order K with the order-P gas and
     order-P0 tracer HSS (P, P0 default to K), the gas's own response at order K − 1 unless
@@ -233,18 +238,22 @@ def diffusion(
     True
 
     K = P = P0 = 1 is the paper's first Sonine (Eqs. 4.5, 4.6, 6.3). Mechanically equivalent
-    tracers give D_T* = 0 and D* = −D0* (so Λ = 0, not 0/0: D0* > 0) at every order where
-    the gas's f^(0) is Maxwellian (P = 1) or φ = 0; at P > 1 and φ > 0 the Maxwellian p* of
-    Eq. (1.13.1b) in p_T, ξ is not the Enskog pressure of the order-P f^(0), and the gas's
-    momentum balance (:mod:`jaxgran.gas_transport`) leaves that residual in D_T*, D* + D0*.
+    tracers give D_T* = 0 and D* = −D0* (so Λ = 0, not 0/0: D0* > 0) at every order with
+    ``pressure="enskog"`` (p_T, ξ of the order-P f^(0)'s own Enskog pressure,
+    :data:`jaxgran.gas_transport.PRESSURES`); with the paper's p* (Eq. 1.13.1b, the default)
+    only where f^(0) is Maxwellian (P = 1) or φ = 0: elsewhere the gas's momentum balance
+    leaves a residual (|D_T*| ~ 1e-4, |D* + D0*| ~ 0.3% of D0* at φ = 0.25, α = 0.5).
     ``jax.vmap`` maps it over a batched ``Params``; ``jax.grad`` differentiates it.
     """
     K = sonine._order("K", K)
     P = sonine._order("P", K if P is None else P)
     P0 = sonine._order("P0", P if P0 is None else P0)
-    values, (x, y, beta), (residual, scale) = _coefficients(p, K, P, P0, gas_response)
+    if pressure not in gas_transport.PRESSURES:
+        raise ValueError(f"pressure must be one of {gas_transport.PRESSURES}, got {pressure!r}")
+    orders = (K, P, P0)
+    values, (x, y, beta), (residual, scale) = _coefficients(p, *orders, gas_response, pressure)
     lower = (max(K - 1, 1), max(P - 1, 1), max(P0 - 1, 1))
-    low = values if lower == (K, P, P0) else _coefficients(p, *lower, gas_response)[0]
+    low = values if lower == orders else _coefficients(p, *lower, gas_response, pressure)[0]
     D0, DT, D, lam = values
     scales = (jnp.maximum(jnp.abs(DT), D0), jnp.maximum(jnp.abs(D), D0), scale)
     moved = [jnp.abs(v - w) / s for v, w, s in zip(values[1:], low[1:], scales)]
