@@ -357,7 +357,8 @@ def _segregation(args):
     if args.resume is None and args.gravity is None:
         raise ValueError("the option --gravity is required (or --resume FILE)")
     _simulate(args, column, "Segregation (MD in gravity)", simulator="md",
-              samples_per_collision=None, gravity=None, height=None, wall=None)  # fmt: skip
+              samples_per_collision=None, gravity=None, height=None, wall=None,
+              sonine=None)  # fmt: skip
 
 
 def _positive(name):
@@ -637,6 +638,9 @@ def build_parser():
                       "H = sqrt(N / density)); --density is the mean over the box")  # fmt: skip
     segp.add_argument("--wall", type=float, default=3.0, metavar="SIGMAS",
                       help="the wall layers left out of the fit, in sigma (default 3)")  # fmt: skip
+    segp.add_argument("--sonine", type=int, choices=range(1, 7), default=None, metavar="K",
+                      help="also the converged theory's s at Sonine order K (1-6; "
+                      "jaxgran.tracer_transport; ~30 s to compile)")  # fmt: skip
     segp.add_argument("--samples-per-collision", type=int, default=10,
                       help="profile samples per mean free time (default 10)")  # fmt: skip
     segp.set_defaults(run=_noted(_segregation), engine=None)

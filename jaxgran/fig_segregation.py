@@ -20,13 +20,15 @@ from .params import Params
 from .phase import phase_diagram, plot_phase_diagram
 
 TRACER_SCALE = 12.0  # σ
+SONINE = 4  # the converged theory's order (jaxgran.tracer_transport)
 ELASTIC = ((2.0, 4.0), (1.0, 2.0))  # (ω, μ) of the elastic tracers
 ELASTIC_DENSITIES = (0.05, 0.15)  # n σ² (the box's mean)
 INELASTIC = dict(alpha=0.8, size_ratio=2.0, n_sigma2=0.127)  # φ ≈ 0.1: fig_seg2 (b)
 INELASTIC_MASSES = (1.0, 1.3, 1.7, 2.2)  # both sides of its first-Sonine boundary μ ≈ 1.50
 COLUMNS = ["label", "series", "alpha", "alpha0", "size_ratio", "mass_ratio", "lam",
            "n_sigma2", "gravity", "height", "phi_bulk", "slope", "slope_err", "first_sonine",
-           "first_sonine_with_T", "elastic_thermo", "dilute", "converged", "gamma0",
+           "first_sonine_with_T", "elastic_thermo", "dilute", "converged", "converged_with_T",
+           "converged_settled", "gamma0",
            "T_flatness", "T_slope", "drifting", "effect", "collisions_per_s",
            "wall_s"]  # fmt: skip
 
@@ -42,6 +44,33 @@ def column_for(p: Params):
     return float(gas.dp_dn(p.alpha, p.phi)) / h, 2.5 * h
 
 
+def converged_boundary(base: Params, omegas, K=SONINE):
+    """μ on the converged Λ = 0 at |g*| → ∞ (−D*/D0* = 1, Eq. 6.5b) for each ω of
+    ``omegas`` at the other fields of ``base``: bisection in ln μ on [0.05, 50] (where s grows
+    with μ), :func:`jaxgran.tracer_transport.diffusion` at order K; NaN where s − 1 does not
+    change sign there."""
+    import jax
+    import jax.numpy as jnp
+
+    from .checks import unchecked
+    from .tracer_transport import diffusion
+
+    def excess(log_mu, w):
+        c = diffusion(base.replace(size_ratio=w, mass_ratio=jnp.exp(log_mu)), K=K)
+        return -c.D / c.D0 - 1.0
+
+    w = np.asarray(omegas, float)
+    lo, hi = np.full(w.shape, math.log(0.05)), np.full(w.shape, math.log(50.0))
+    with unchecked():  # the bracket is in range; a program the disk cache keeps
+        f = jax.jit(jax.vmap(excess))
+        ok = (np.asarray(f(lo, w)) < 0) & (np.asarray(f(hi, w)) > 0)
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            below = np.asarray(f(mid, w)) < 0
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return np.where(ok, np.exp(0.5 * (lo + hi)), np.nan)
+
+
 def _measured(series, p, run):
     from .sim import column
 
@@ -50,7 +79,8 @@ def _measured(series, p, run):
     fields = ("alpha", "alpha0", "size_ratio", "mass_ratio", "lam")
     measured = ("phi_bulk", "slope", "slope_err", "gamma0", "T_flatness", "T_slope", "drifting",
                 "effect", "collisions_per_s", "wall_s")  # fmt: skip
-    predicted = ("first_sonine", "first_sonine_with_T", "elastic_thermo", "dilute", "converged")
+    predicted = ("first_sonine", "first_sonine_with_T", "elastic_thermo", "dilute", "converged",
+                 "converged_with_T", "converged_settled")  # fmt: skip
     row = dict(label="fig.segregation", series=series,
                **{f: float(getattr(p, f)) for f in fields},
                n_sigma2=float(gas.reduced_density(p.phi)), gravity=G, height=H)  # fmt: skip
@@ -62,7 +92,7 @@ def fig_segregation(out="figures", **override):
     μξ − φ∂(μ0^ex/T)/∂φ; (b) inelastic tracers (α = α0 = 0.8, ω = 2, φ ≈ 0.1) against μ,
     with first Sonine's −D*/D0* (line) and its value with the run's own T gradient (open);
     (c) the MD's verdicts (BNE: s < 1 beyond 2 errors, RBNE: s > 1, none) on fig_seg2's
-    first-Sonine boundary at φ = 0.1."""
+    first-Sonine boundary at φ = 0.1, and the converged one (:func:`converged_boundary`)."""
     from .sim.column import theory
 
     elastic = protocol("fig.segregation", "MD", "elastic", **override)
@@ -102,6 +132,10 @@ def fig_segregation(out="figures", **override):
                   label="MD")  # fmt: skip
     ax_b.plot([r["mass_ratio"] for r in pts], [r["first_sonine_with_T"] for r in pts], "s",
               mfc="none", color="C1", label=r"first Sonine with the run's $\nabla T$")  # fmt: skip
+    if all(r["converged_with_T"] is not None for r in pts):
+        ax_b.plot([r["mass_ratio"] for r in pts], [r["converged_with_T"] for r in pts], "D",
+                  mfc="none", color="C2", label=f"converged (K = {SONINE}), the run's " +
+                  r"$\nabla T$")  # fmt: skip
     ax_b.axhline(1.0, color="0.6", lw=0.8)
     ax_b.set(xscale="log", xlabel=r"$\mu$", ylabel=r"$s$",
              title=rf"(b) $\alpha=\alpha_0={a:g}$, $\omega={w:g}$: BNE below 1")  # fmt: skip
@@ -111,6 +145,9 @@ def fig_segregation(out="figures", **override):
 
     plot_phase_diagram(phase_diagram(base, SIZE_RATIOS, MASS_RATIOS), ax_c, label="first Sonine",
                        shade=True, poles=True)  # fmt: skip
+    omegas = np.geomspace(0.1, 10.0, 25)
+    ax_c.plot(omegas, converged_boundary(base, omegas), "--", color="C2",
+              label=f"converged (K = {SONINE})")  # fmt: skip
     marks = {"BNE": ("^", "C2"), "RBNE": ("v", "C3"), "none": ("o", "0.4")}
     for r in pts:
         m, c = marks[r["effect"]]

@@ -360,9 +360,8 @@ _MD = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equili
 # the paper's set-up: N = 4000 with one tracer per system; the D0* fit on 10-50 τ reaches an
 # error of ~0.94·√(50 τ/(run × replicas)): 2.4% in 1500 τ × 64 replicas
 _PAPER = dict(particles=4000, tracers=1, replicas=64, equilibration=20.0)
-_COLUMN = dict(
-    particles=1000, tracers=10, replicas=8, collision_times=600.0, equilibration=50.0, key=1
-)
+_COLUMN = dict(particles=1000, tracers=10, replicas=8, collision_times=600.0,
+               equilibration=50.0, key=1, sonine=4)  # fmt: skip
 PROTOCOLS = {
     ("fig.simcaseI", "DSMC"): _DSMC,
     # λ = 0.5 tracers take energy out of the gas rather than in: N/50 of them do not disturb it

@@ -98,13 +98,26 @@ def test_theory_slopes_meet_their_limits(w, mu):
     assert column.effect(1.3, 0.1) == "RBNE"
 
 
+def test_theory_converged_slopes():
+    """K = 1 is first Sonine; at K = 2 elastic tracers keep equilibrium's slope (the gas's own
+    response included: jaxgran.tracer_transport)."""
+    q = at(0.1, alpha=0.8, size_ratio=2.0, mass_ratio=1.3)
+    one = column.theory(q, 0.12, T_slope=0.1, sonine=1)
+    np.testing.assert_allclose(one["converged"], one["first_sonine"], rtol=1e-12)
+    np.testing.assert_allclose(one["converged_with_T"], one["first_sonine_with_T"], rtol=1e-12)
+    two = column.theory(at(0.1, size_ratio=2.0, mass_ratio=4.0), 0.12, sonine=2)
+    np.testing.assert_allclose(two["converged"], two["elastic_thermo"], rtol=1e-10)
+    assert column.theory(q, 0.12)["converged"] is None
+
+
 SEG = ["segregation", "--alpha", "0.9", "--mass-ratio", "2", "--size-ratio", "1.5",
        "--density", "0.05", "--gravity", "0.1", "--height", "30", "--particles", "300",
        "--tracers", "6", "--replicas", "2", "--equilibration", "2", "--seed", "5",
        "--json"]  # fmt: skip
 
 
-def test_cli_segregation_json_same_seed_and_resume(tmp_path):
+def test_cli_segregation_json_and_resume(tmp_path):
+    """The JSON, and a run extended from its checkpoint equals the same seed's straight run."""
     a = run_cli(*SEG, "--collision-times", "20")
     assert a.returncode == 0, a.stderr
     r = json.loads(a.stdout)
@@ -117,8 +130,6 @@ def test_cli_segregation_json_same_seed_and_resume(tmp_path):
     for k in ("phi_bulk", "gamma0", "T_flatness", "collisions_per_s", "wall_s", "startup_s"):
         assert np.isfinite(r[k])
     np.testing.assert_allclose(np.sum(r["n"]) * 1.0 * 300 / (0.05 * 30), 300, rtol=1e-9)
-    again = json.loads(run_cli(*SEG, "--collision-times", "20").stdout)
-    assert again["slope"] == r["slope"] and again["n0"] == r["n0"]
     saved = tmp_path / "seg.npz"
     # extended at a chunk's end (10 τ, the CLI's chunks): the same chunks as straight through
     half = run_cli(*SEG, "--collision-times", "10", "--checkpoint", str(saved))
@@ -139,6 +150,7 @@ def test_cli_segregation_json_same_seed_and_resume(tmp_path):
         (["--height", "-3"], "--height must be a finite number > 0"),
         (["--density", "5"], "n_sigma2 must be in [0, 2/sqrt(3))"),
         (["--density", "0.8"], "density too high"),
+        (["--sonine", "9"], "invalid choice"),
     ],
 )
 def test_cli_segregation_bad_input_is_one_line(extra, match):

@@ -145,10 +145,12 @@ def slope(blocks, profiles: dict, *, wall=3.0, window=8) -> dict:
     )
 
 
-def theory(p: Params, phi, T_slope=0.0) -> dict:
+def theory(p: Params, phi, T_slope=0.0, sonine=None) -> dict:
     """The slopes s the theory predicts at the local solid fraction ``phi`` (the other fields
     of ``p``), in a uniform temperature: ``first_sonine`` −D*/D0* (Eqs. 4.4 and 4.6),
-    ``converged`` (None: D* beyond first Sonine is not built yet), ``elastic_thermo``
+    ``converged`` the same at Sonine order K = ``sonine``
+    (:func:`jaxgran.tracer_transport.diffusion`, the gas's own response included; None
+    without ``sonine``), with ``converged_with_T`` and ``converged_settled``, ``elastic_thermo``
     μξ − φ∂(μ0^ex/T)/∂φ (ξ of Eq. 1.13 at the gas's α, μ0 of Eq. 4.13: equilibrium's value,
     exact at α = α0 = 1) and ``dilute`` μ/γ0 (the barometric law at the tracers'
     temperature, exact as φ → 0); and with the temperature's own gradient ``T_slope`` =
@@ -159,9 +161,16 @@ def theory(p: Params, phi, T_slope=0.0) -> dict:
     g0 = tracer.gamma0(q)
     xi = gas.dp_dn(q.alpha, phi)
     d0, d, dt = transport.D0(q, g0), transport.D(q, g0), transport.DT(q, g0)
+    conv = dict(converged=None, converged_with_T=None, converged_settled=None)
+    if sonine:
+        from ..tracer_transport import diffusion
+
+        c = diffusion(q, K=int(sonine))
+        conv = dict(converged=float(-c.D / c.D0), converged_with_T=float(-(c.D + c.DT * T_slope)
+                    / c.D0), converged_settled=bool(c.settled))  # fmt: skip
     return dict(
         first_sonine=float(-d / d0),
-        converged=None,
+        **conv,
         elastic_thermo=float(q.mass_ratio * xi - phi * tracer.dmu0_dphi(phi, q.size_ratio)),
         dilute=float(q.mass_ratio / g0),
         first_sonine_with_T=float(-(d + dt * T_slope) / d0),
@@ -187,7 +196,7 @@ def column_blocks(state, config):
     return sums[:, :full, :2]
 
 
-def measure(state, config, p: Params, *, wall=3.0) -> dict:
+def measure(state, config, p: Params, *, wall=3.0, sonine=None) -> dict:
     """The segregation observables of one point's states (leading replica axis): the profiles
     (:func:`jaxgran.sim.md.column_profiles`, under their short names ``y``, ``n``, …, with
     ``n_err`` and ``n0_err``), :func:`slope` over the bulk, the slopes of the first and the
@@ -210,7 +219,7 @@ def measure(state, config, p: Params, *, wall=3.0) -> dict:
         slope_halves_err=np.array([ea, eb]),
         drifting=bool(abs(a - b) > 2.0 * math.hypot(ea, eb)),
         wall_layer=wall,
-        theory=theory(p, out["phi_bulk"], out["T_slope"]),
+        theory=theory(p, out["phi_bulk"], out["T_slope"], sonine),
         effect=effect(out["slope"], out["slope_err"]),
         **{k: profiles[f"column_{k}"] for k in PROFILES},
         n_err=profiles["column_n_err"],
@@ -219,11 +228,12 @@ def measure(state, config, p: Params, *, wall=3.0) -> dict:
     return out
 
 
-def run(p: Params, *, gravity, height=None, wall=3.0, **options):
+def run(p: Params, *, gravity, height=None, wall=3.0, sonine=None, **options):
     """Run the MD in gravity ``gravity`` = G = m g σ/T_HSS between walls ``height`` H apart
     (σ; default the square box's side) at the parameter point(s) ``p`` (φ the mean over the
     box) with :func:`jaxgran.sim.md.run`'s ``options`` (the numba engine), and measure the
-    tracers' segregation (:func:`measure`, bulk beyond ``wall`` σ of each wall). The disks
+    tracers' segregation (:func:`measure`, bulk beyond ``wall`` σ of each wall; the converged
+    theory at Sonine order ``sonine``, if given). The disks
     start from the predicted profiles (:func:`jaxgran.sim.md.state.init`), so the
     equilibration need only let the gas settle and the tracers' small mismatch relax
     (about (h/s)²/D0, h = ξ/G the gas's scale height); ``drifting`` says whether it did.
@@ -241,5 +251,5 @@ def run(p: Params, *, gravity, height=None, wall=3.0, **options):
         r["theory_box"] = r.pop("theory")  # the MD's first-Sonine values at the box's mean φ
         for k in (*PROFILES, "n_err", "n0_err"):
             del r[f"column_{k}"]  # under their short names (measure)
-        r.update(measure(si, config, pi, wall=wall))
+        r.update(measure(si, config, pi, wall=wall, sonine=sonine))
     return results, state, config
