@@ -30,7 +30,7 @@ def _cell(column, text):
     float otherwise."""
     if column in ("label", "method", "series", "effect"):
         return text
-    if column in ("sonine_settled", "drifting"):
+    if column in ("sonine_settled", "drifting", "converged_settled"):
         return text == "True"
     return int(float(text)) if column in ("collisions", "particles", "tracers") else float(text)
 
@@ -144,10 +144,16 @@ def _case_three(rows):
     return lines
 
 
+def _converged_slope(r):
+    value = r.get("converged_with_T")
+    return "–" if value is None else f"{value:.2f}" + ("" if r.get("converged_settled") else "*")
+
+
 def _segregation(rows):
     """The MD's slope s = d ln n0/d ln n in gravity against the theory, one row per run."""
     head = ["α", "ω", "μ", "nσ²", "G", "H", "φ bulk", "MD s", "first Sonine", "with ∇T",
-            "elastic thermo", "verdict MD / first Sonine", "T flat", "drifting"]  # fmt: skip
+            "converged with ∇T", "elastic thermo", "verdict MD / first Sonine", "T flat",
+            "drifting"]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         theory = r["first_sonine_with_T"]
@@ -155,14 +161,17 @@ def _segregation(rows):
         line = [_g(r["alpha"]), _g(r["size_ratio"]), _g(r["mass_ratio"]), _g(r["n_sigma2"]),
                 f"{r['gravity']:.4f}", f"{r['height']:.0f}", f"{r['phi_bulk']:.3f}",
                 _measured(r["slope"], r["slope_err"], theory, 2), f"{r['first_sonine']:.2f}",
-                f"{theory:.2f}", f"{r['elastic_thermo']:.2f}", f"{r['effect']} / {verdict}",
+                f"{theory:.2f}", _converged_slope(r), f"{r['elastic_thermo']:.2f}",
+                f"{r['effect']} / {verdict}",
                 f"{100 * r['T_flatness']:.0f}%", "yes" if r["drifting"] else "no"]  # fmt: skip
         lines.append("| " + " | ".join(line) + " |")
     return lines + [
         "",
         "In brackets the deviation from first Sonine with the run's own T "
         "gradient (Eq. 6.2.1 with D_T*); the verdict is the MD's (s − 1 beyond 2 "
-        "errors) and first Sonine's; T flat is max |T(y)/T̄ − 1| over the bulk.",
+        "errors) and first Sonine's; converged is Sonine order 4 with the gas's own response "
+        "(`jaxgran.tracer_transport`; * not settled to 1%); T flat is max |T(y)/T̄ − 1| over "
+        "the bulk.",
     ]
 
 
