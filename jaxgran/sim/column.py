@@ -186,16 +186,6 @@ def effect(s, s_err, sigmas=2.0) -> str:
     return "BNE" if s < 1.0 else "RBNE"
 
 
-def column_blocks(state, config):
-    """(R, full, 2, bins): the gas and tracer counts in y of each full time block of each
-    replica of a point's states (:class:`jaxgran.sim.md.state.Column`)."""
-    c = state.column
-    K, bins = config.column_blocks, config.column_bins
-    sums = np.asarray(c.sums, float).reshape(-1, K, 5, bins)
-    full = min(int(np.ravel(c.samples)[0]) // int(np.ravel(c.length)[0]), K)
-    return sums[:, :full, :2]
-
-
 def measure(state, config, p: Params, *, wall=3.0, sonine=None) -> dict:
     """The segregation observables of one point's states (leading replica axis): the profiles
     (:func:`jaxgran.sim.md.column_profiles`, under their short names ``y``, ``n``, …, with
@@ -205,11 +195,12 @@ def measure(state, config, p: Params, *, wall=3.0, sonine=None) -> dict:
     and the measured ``T_slope``, and the :func:`effect`."""
     import jax
 
-    from .md import column_profiles
+    from .md import column_profiles, column_sums
 
     state = jax.device_get(state)
     profiles = column_profiles(state, config)
-    blocks = column_blocks(state, config)
+    sums, _, _, full = column_sums(state, config)
+    blocks = sums[:, :full, :2]  # the gas and tracer counts of each full block of each replica
     out = slope(blocks, profiles, wall=wall)
     half = blocks.shape[1] // 2
     halves = [slope(b, profiles, wall=wall) for b in (blocks[:, :half], blocks[:, half:])]

@@ -66,7 +66,7 @@ from ... import gas
 from ...params import Params
 from .. import driver
 from ..driver import Simulator, check_engine, results
-from ..observables import common_observables, green_kubo, standard_error
+from ..observables import common_observables, green_kubo, kurtosis, standard_error
 from .jax_engine import step
 from .state import (
     Config,
@@ -85,7 +85,7 @@ from .state import (
 )
 
 __all__ = ["Config", "Model", "State", "advance", "cloud_profiles", "column_profiles",
-           "from_positions", "init", "make_config", "measure", "min_gap", "model",
+           "column_sums", "from_positions", "init", "make_config", "measure", "min_gap", "model",
            "per_particle", "positions", "run", "step"]  # fmt: skip
 
 SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -161,6 +161,16 @@ def cloud_profiles(s: State, config: Config) -> dict:
     return out
 
 
+def column_sums(s: State, config: Config):
+    """The sums of the profiles in y (:class:`.state.Column`) as (R, column_blocks, 5, bins)
+    (R: the leading axes flattened), with the samples per block, the samples in all, and how
+    many blocks are full."""
+    c = jax.device_get(s.column)
+    sums = np.asarray(c.sums, float).reshape(-1, config.column_blocks, 5, config.column_bins)
+    length, samples = int(np.ravel(c.length)[0]), int(np.ravel(c.samples)[0])
+    return sums, length, samples, min(samples // length, config.column_blocks)
+
+
 def column_profiles(s: State, config: Config) -> dict:
     """The profiles in y between walls (:class:`.state.Column`), time-averaged over the samples
     and the replicas, at the bin centres ``y`` (σ) of bins of height w = H/bins: the number
@@ -173,12 +183,8 @@ def column_profiles(s: State, config: Config) -> dict:
     holds the correlations in time shorter than a block. T, T0 and a2 are ratios of the
     pooled sums, their errors the spread of the per-block ratios; NaN where a bin is empty in
     some block. Keys ``column_y``, ``column_n``, … and each with ``_err`` but ``y``."""
-    c = jax.device_get(s.column)
-    K, bins = config.column_blocks, config.column_bins
-    sums = np.asarray(c.sums, float).reshape(-1, K, 5, bins)
-    length = int(np.ravel(c.length)[0])
-    samples = int(np.ravel(c.samples)[0])
-    full = min(samples // length, K)
+    sums, length, samples, full = column_sums(s, config)
+    bins = config.column_bins
     L, H = float(np.ravel(s.model.box)[0]), float(np.ravel(s.model.height)[0])
     w, mu = H / bins, float(np.ravel(s.model.mass_ratio)[0])
     omega = float(np.ravel(s.model.contact[..., 2])[0])
@@ -189,7 +195,7 @@ def column_profiles(s: State, config: Config) -> dict:
             n, n0 = x[..., 0, :] / (count * L * w), x[..., 1, :] / (count * L * w)
             v2 = x[..., 2, :] / x[..., 0, :]
             return dict(n=n, n0=n0, T=0.5 * v2, T0=0.5 * mu * x[..., 3, :] / x[..., 1, :],
-                        a2=0.5 * x[..., 4, :] / x[..., 0, :] / v2**2 - 1.0,
+                        a2=kurtosis(v2, x[..., 4, :] / x[..., 0, :]),
                         phi=0.25 * np.pi * (n + n0 * omega**2))  # fmt: skip
 
     total = fields(sums.sum(axis=(0, 1)), samples * sums.shape[0])
