@@ -100,7 +100,7 @@ def _coefficients(args):
     if converged is not None:
         print(f"converged Sonine theory, P={converged['P']} P0={converged['P0']} "
               f"K={converged['K']} (jaxgran.sonine):")  # fmt: skip
-        for key in ("delta_star", "gamma0", "D0"):
+        for key in ("delta_star", "gamma0", "D0", "DT", "D", "Lambda"):
             print(f"  {key:<12}{converged[key]:>+22.15e}")
         for key in ("a", "b"):
             print(f"  {key:<12}{' '.join(f'{x:+.6e}' for x in converged[key])}")
@@ -119,10 +119,14 @@ def _sonine(p, args):
         order=K, P=s.P, P0=s.P0, K=s.K, delta_star=float(s.delta_star),
         a=[float(x) for x in s.a], gamma0=float(s.gamma0), b=[float(x) for x in s.b],
         D0=float(s.D0), D0_lower=float(s.D0_lower), gamma0_lower=float(s.gamma0_lower),
+        **{k: float(s[k]) for k in ("DT", "D", "Lambda", "DT_lower", "D_lower", "Lambda_lower")},
         flags=s.flags,
     )  # fmt: skip
     if not bool(s.converged):
         raise ValueError(f"the converged Sonine theory failed here: {'; '.join(s.flags)}")
+    bad = [k for k in ("DT", "D", "Lambda") if not math.isfinite(values[k])]
+    if bad:  # a pole: the order-K diffusion matrix of 𝓐0 singular (a relaxation gap at 0)
+        raise ValueError(f"the converged {', '.join(bad)} are not finite here (a pole)")
     return values
 
 
@@ -551,7 +555,8 @@ def build_parser():
         "--sonine",
         type=int,
         metavar="K",
-        help="also the converged (Galerkin-Sonine) Δ*, a, γ0, b, D0* at order K (jaxgran.sonine)",
+        help="also the converged (Galerkin-Sonine) Δ*, a, γ0, b, D0*, D_T*, D*, Λ at order K "
+        "(jaxgran.sonine)",
     )
     coef.add_argument("--P", type=int, help="gas Sonine order with --sonine (default K)")
     coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")

@@ -131,7 +131,7 @@ def sonine_model(key: str, order: int = 4) -> Callable:
                 a2=lambda s: s.a[0], b2=lambda s: s.b[0])[key]  # fmt: skip
 
     def model(p):
-        return part(sonine.solve(p, order))
+        return part(sonine.solve(p, order, transport=False))
 
     model.__name__ = model.__qualname__ = key
     return model

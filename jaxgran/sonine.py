@@ -44,6 +44,7 @@ order, which the Chapman–Enskog sources need beyond Maxwellians.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -368,6 +369,15 @@ class Solution(Record):
     residual: jax.Array = entry("|r|", "the largest |equation| left by Newton's method")
     converged: jax.Array = entry("ok", "residual at rounding level and every value finite")
     settled: jax.Array = entry("settled", f"γ0, D0* moved < {SETTLED:.0%} from the lower orders")
+    DT: jax.Array | None = entry("D_T*", "thermal diffusion (Eq. 3.3) at order K, gas response in")
+    D: jax.Array | None = entry("D*", "mutual diffusion (Eq. 3.5) at order K")
+    Lambda: jax.Array | None = entry("Λ", "thermal diffusion factor (Eq. 6.3; Λ/|g*| at |g*| = ∞)")
+    DT_lower: jax.Array | None = entry("D_T*[−1]", "D_T* one order lower in every series")
+    D_lower: jax.Array | None = entry("D*[−1]", "D* one order lower in every series")
+    Lambda_lower: jax.Array | None = entry("Λ[−1]", "Λ one order lower in every series")
+    transport_settled: jax.Array | None = entry(
+        "settled_T", "D_T*, D*, Λ moved < 1% of their scale (tracer_transport.SETTLED)"
+    )
     P: int = _static()
     P0: int = _static()
     K: int = _static()
@@ -392,6 +402,9 @@ class Solution(Record):
                 f"{'up to ' if bad.ndim else ''}{float(np.nanmax(np.where(bad, moved, 0))):.1%} "
                 "from one order lower; raise the order"
             )
+        if self.transport_settled is not None and not np.all(self.transport_settled):
+            bad = ~np.asarray(self.transport_settled)
+            out.append(f"D_T*, D* or Lambda not converged in the order{where(bad)}; raise the order")
         return out
 
 
@@ -403,10 +416,15 @@ Solution.__doc__ += (
 )
 
 
-@checked(compiled=True, static_argnames=("P", "P0", "K"))
-def solve(p: Params, P: int = 4, P0: int | None = None, K: int | None = None) -> Solution:
+@checked(compiled=True, static_argnames=("P", "P0", "K", "transport"))
+def solve(
+    p: Params, P: int = 4, P0: int | None = None, K: int | None = None, transport: bool = True
+) -> Solution:
     """Δ*, a2..aP, γ0, b2..bP0 and D0* of the homogeneous Enskog equation at Sonine orders
-    P (gas), P0 (tracer) and K (diffusion); P0 and K default to P.
+    P (gas), P0 (tracer) and K (diffusion); P0 and K default to P. With ``transport`` (the
+    default) also D_T*, D* and Λ at the same orders, with the gas's own first-order response
+    (:func:`jaxgran.tracer_transport.diffusion`), and their values one order lower;
+    ``transport=False`` leaves them None and compiles ~3× faster.
 
     >>> s = solve(Params(alpha=0.8, mass_ratio=2.0, lam=2.0), P=2)
     >>> s.a.shape, s.b.shape, s.beta.shape
@@ -423,14 +441,23 @@ def solve(p: Params, P: int = 4, P0: int | None = None, K: int | None = None) ->
     P = _order("P", P)
     P0 = _order("P0", P if P0 is None else P0)
     K = _order("K", P if K is None else K)
-    return _solution(p, (P, P0, K), (P, P0, K))
+    s = _solution(p, (P, P0, K), (P, P0, K))
+    if not transport:
+        return s
+    from .tracer_transport import diffusion  # it builds on this module
+
+    d = diffusion(p, K, P, P0)
+    return dataclasses.replace(
+        s, DT=d.DT, D=d.D, Lambda=d.Lambda, DT_lower=d.DT_lower, D_lower=d.D_lower,
+        Lambda_lower=d.Lambda_lower, transport_settled=d.settled,
+    )  # fmt: skip
 
 
 def padded(p: Params, orders, top: int) -> Solution:
     """:func:`solve` at the orders ``orders = (P, P0, K)`` (integers or integer arrays, each
     in 1..``top``; traced under ``vmap``) in one program sized for ``top``: a, b and beta are
     padded with zeros beyond their orders, and ``Solution.P = P0 = K = top`` give the padded
-    sizes. One compilation then serves every order (``vmap`` it over points and orders); the
+    sizes, and D_T*, D*, Λ are None. One compilation then serves every order (``vmap`` it over points and orders); the
     values equal :func:`solve`'s to rounding (the rules of the top order integrate the lower
     orders' moments exactly too). Traced orders outside 1..top are not checked."""
     top = _order("top", top)
@@ -482,6 +509,8 @@ def _solution(p: Params, orders, sizes) -> Solution:
         residual=residual,
         converged=finite & (residual < tol),
         settled=moved < SETTLED,
+        **dict.fromkeys(("DT", "D", "Lambda", "DT_lower", "D_lower", "Lambda_lower")),
+        transport_settled=None,
         P=sizes[0],
         P0=sizes[1],
         K=sizes[2],

@@ -176,7 +176,7 @@ def test_sonine_models_are_named_cached_and_refuse_what_they_do_not_offer():
     model = jg.sonine_model("b2", 2)
     assert model is jg.sonine_model("b2", 2) and model.__name__ == "b2"  # one per key: no recompile
     p = jg.Params(alpha=0.7, mass_ratio=2.0, lam=2.0)
-    assert float(model(p)) == float(jg.sonine.solve(p, 2).b[0])
+    assert float(model(p)) == float(jg.sonine.solve(p, 2, transport=False).b[0])
     for key, order, text in (("DT", 4, "offers"), ("a2", 1, "order >= 2"), ("D0", 7, "1..6")):
         with pytest.raises(ValueError, match=text):
             jg.sonine_model(key, order)

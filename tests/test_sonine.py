@@ -93,7 +93,7 @@ def test_rules_are_exact():
 
 def test_gradients_match_finite_differences():
     p = POINTS[0]
-    f = jax.jit(lambda q: sonine.solve(q, 2).D0)
+    f = jax.jit(lambda q: sonine.solve(q, 2, transport=False).D0)
     grad = jax.grad(f)(p)
     for name in ("alpha", "mass_ratio", "lam"):
         h = 1e-5
@@ -104,7 +104,7 @@ def test_gradients_match_finite_differences():
 def test_vmap_equals_loop_and_float32():
     pts = POINTS[:2]
     batch = jax.tree_util.tree_map(lambda *x: jnp.asarray(x), *pts)
-    solve = jax.jit(lambda q: sonine.solve(q, 2))
+    solve = jax.jit(lambda q: sonine.solve(q, 2, transport=False))
     out = jax.vmap(solve)(batch)
     for k, q in enumerate(pts):
         s = solve(q)
@@ -173,6 +173,8 @@ def test_cli_sonine():
     assert out["D0"] != pytest.approx(float(s.D0_1), rel=1e-3)  # K = 2 differs from the paper
     assert out["D0"] == pytest.approx(float(s.D0), rel=1e-12)
     assert out["gamma0"] == pytest.approx(float(s.gamma0), rel=1e-12)
+    for key in ("DT", "D", "Lambda", "DT_lower", "Lambda_lower"):  # the first-Sonine names
+        assert out[key] == pytest.approx(float(s[key]), rel=1e-12), key
     bad = run_cli("coefficients", "--alpha", "0.8", "--sonine", "9")
     assert bad.returncode == 2 and "too high for the quadrature" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
@@ -186,7 +188,7 @@ def test_padded_orders_equal_the_static_ones():
     p = POINTS[0]
     top = 2
     for orders in ((1, 1, 1), (2, 2, 2), (2, 1, 2)):
-        s, ref = sonine.padded(p, orders, top), sonine.solve(p, *orders)
+        s, ref = sonine.padded(p, orders, top), sonine.solve(p, *orders, transport=False)
         for name in ("delta_star", "gamma0", "D0", "D0_lower", "gamma0_lower"):
             np.testing.assert_allclose(getattr(s, name), getattr(ref, name), rtol=1e-12)
         np.testing.assert_allclose(s.a[: orders[0] - 1], ref.a, rtol=1e-12, atol=1e-14)

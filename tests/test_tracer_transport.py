@@ -189,3 +189,22 @@ def test_vmap_over_params_equals_the_loop(K):
         one = tt.diffusion(jax.tree_util.tree_map(lambda x, i=i: x[i], batch), K=K, P=1)
         for key in ("DT", "D", "Lambda", "DT_lower"):
             assert float(out[key][i]) == pytest.approx(float(one[key]), rel=1e-12, abs=1e-14)
+
+
+def test_solve_carries_the_transport():
+    """``sonine.solve`` returns D_T*, D*, Λ and their lower orders as ``diffusion`` does: at
+    order 1 the paper's Eqs. (4.5), (4.6), (6.3); ``transport=False`` leaves them None."""
+    p = POINTS[1]
+    first = jg.sonine.solve(p, 1)
+    assert float(first.DT) == pytest.approx(float(transport.DT(p)), rel=1e-12)
+    assert float(first.Lambda) == pytest.approx(
+        float(segregation.thermal_diffusion_factor(p)), rel=1e-12
+    )
+    s, d = jg.sonine.solve(p, 2), tt.diffusion(p, K=2)
+    for name in ("DT", "D", "Lambda", "DT_lower", "D_lower", "Lambda_lower"):
+        assert float(s[name]) == pytest.approx(float(d[name]), rel=1e-12), name
+    assert float(s.DT_lower) == pytest.approx(float(first.DT), rel=1e-12)
+    assert bool(s.transport_settled) == bool(d.settled)
+    assert any("D_T*, D* or Lambda" in f for f in s.flags) == (not bool(d.settled))
+    bare = jg.sonine.solve(p, 2, transport=False)
+    assert bare.DT is None and bare.transport_settled is None and bare.D0 == s.D0

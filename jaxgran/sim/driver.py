@@ -318,7 +318,7 @@ def theory_at(p) -> dict:
     from ..params import FIELDS
     from ..transport import D0
 
-    s = sonine.solve(p, CONVERGED_ORDER)
+    s = sonine.solve(p, CONVERGED_ORDER, transport=False)
     params = {f: float(getattr(p, f)) for f in FIELDS}
     return dict(
         params={**params, "n_sigma2": float(gas.reduced_density(p.phi))},
