@@ -404,7 +404,7 @@ class Solution(Record):
             )
         if self.transport_settled is not None and not np.all(self.transport_settled):
             bad = ~np.asarray(self.transport_settled)
-            out.append(f"D_T*, D* or Lambda not converged in the order{where(bad)}; raise the order")
+            out.append(f"D_T*, D* or Lambda not converged in the order{where(bad)}; raise it")
         return out
 
 
@@ -456,9 +456,9 @@ def solve(
 def padded(p: Params, orders, top: int) -> Solution:
     """:func:`solve` at the orders ``orders = (P, P0, K)`` (integers or integer arrays, each
     in 1..``top``; traced under ``vmap``) in one program sized for ``top``: a, b and beta are
-    padded with zeros beyond their orders, and ``Solution.P = P0 = K = top`` give the padded
-    sizes, and D_T*, D*, Λ are None. One compilation then serves every order (``vmap`` it over points and orders); the
-    values equal :func:`solve`'s to rounding (the rules of the top order integrate the lower
+    padded with zeros beyond their orders, ``Solution.P = P0 = K = top`` give the padded
+    sizes, and D_T*, D*, Λ are None. One compilation then serves every order (``vmap`` it
+    over points and orders); the values equal :func:`solve`'s to rounding (the rules of the top order integrate the lower
     orders' moments exactly too). Traced orders outside 1..top are not checked."""
     top = _order("top", top)
     for name, k in zip(("P", "P0", "K"), orders):
