@@ -459,7 +459,8 @@ def padded(p: Params, orders, top: int) -> Solution:
     padded with zeros beyond their orders, ``Solution.P = P0 = K = top`` give the padded
     sizes, and D_T*, D*, Λ are None. One compilation then serves every order (``vmap`` it
     over points and orders); the values equal :func:`solve`'s to rounding (the rules of the
-    top order integrate the lower orders' moments exactly too). Traced orders outside 1..top are not checked."""
+    top order integrate the lower orders' moments exactly too). Traced orders outside
+    1..top are not checked."""
     top = _order("top", top)
     for name, k in zip(("P", "P0", "K"), orders):
         if not isinstance(k, jax.core.Tracer) and not np.all(
