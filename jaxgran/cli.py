@@ -180,6 +180,7 @@ def _report(args):
 def _phase_diagram(args):
     import csv
 
+    import pandas
     from matplotlib.figure import Figure
 
     from ._io import atomic
@@ -206,29 +207,60 @@ def _phase_diagram(args):
     space = np.geomspace if args.log else np.linspace
     w, m = space(*args.size_ratio), space(*args.mass_ratio)
     p = _params(args, size_ratio=1.0, mass_ratio=1.0)  # both swept below
-    diagram = phase_diagram(p, w, m, log=args.log)
+    K = args.sonine
+    if K is None:
+        diagrams = {"first_sonine": phase_diagram(p, w, m, log=args.log)}
+    else:  # first Sonine beside it: its grid is cheap, and it has its own refinement
+        diagrams = {
+            "first_sonine": phase_diagram(p, w, m, log=args.log),
+            f"sonine{K}": phase_diagram(p, w, m, log=args.log, sonine=K),
+        }
     fig = Figure(figsize=(5.5, 4.5), layout="constrained")
     ax = fig.add_subplot()
-    plot_phase_diagram(diagram, ax, label=r"$\Lambda=0$")
+    for (method, diagram), style in zip(diagrams.items(), ("--", "-")):
+        shade = method != "first_sonine" or K is None  # the regions of the converged Λ
+        label = r"$\Lambda=0$" if K is None else (
+            "first Sonine" if method == "first_sonine" else f"Sonine order {K}")  # fmt: skip
+        plot_phase_diagram(diagram, ax, linestyle=style if K else "-", label=label,
+                           shade=shade, poles=shade)  # fmt: skip
+        if method != "first_sonine":
+            mg = diagram.marginal
+            loose = mg[mg.converged & ~mg.settled]
+            ax.plot(loose.size_ratio, loose.mass_ratio, "o", mfc="none", color="k", ms=3,
+                    mew=0.6, label=f"not settled at order {K}" if len(loose) else None)  # fmt: skip
     ax.set_title(f"α={p.alpha:g}, α0={p.alpha0:g}, φ={p.phi:g}, λ={p.lam:g}, g*={p.gstar:g}")
     ax.legend(loc="best", fontsize=7)
     save_png(fig, f"{out}.png")
-    L = diagram.grid["Lambda"].values
+    grids = [d.grid["Lambda"].values for d in diagrams.values()]
     with atomic(f"{out}.csv", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["size_ratio", "mass_ratio", "Lambda"])
+        writer.writerow(
+            ["size_ratio", "mass_ratio", "Lambda"] + ([f"Lambda_sonine{K}"] if K else [])
+        )
         for i, wi in enumerate(w):
             for j, mj in enumerate(m):
-                writer.writerow([repr(float(wi)), repr(float(mj)), repr(float(L[i, j]))])
+                writer.writerow(
+                    [repr(float(wi)), repr(float(mj)), *(repr(float(L[i, j])) for L in grids)]
+                )
+    tables = [d.marginal.assign(method=method) for method, d in diagrams.items()]
     with atomic(f"{out}_marginal.csv", newline="") as fh:
-        diagram.marginal.to_csv(fh, index=False, float_format="%.17g")
-    mg = diagram.marginal
+        pandas.concat(tables, ignore_index=True).to_csv(fh, index=False, float_format="%.17g")
+    counts = []
+    for method, d in diagrams.items():
+        mg = d.marginal
+        counts.append(
+            f"{method}: {int(mg.converged.sum())} refined Λ = 0 points on "
+            f"{mg[~mg.artefact].branch.nunique()} branch(es), "
+            f"{mg[mg.artefact].branch.nunique()} short one(s) inside the breakdown region, "
+            f"{int((~mg.converged).sum())} sign changes without a zero"
+            + (
+                f", {int((mg.converged & ~mg.settled).sum())} not settled"
+                if "settled" in mg
+                else ""
+            )
+        )
     print(
-        f"{out}.png, {out}.csv ({L.size} points), {out}_marginal.csv "
-        f"({int(mg.converged.sum())} refined Λ = 0 points on "
-        f"{mg[~mg.artefact].branch.nunique()} branch(es), "
-        f"{mg[mg.artefact].branch.nunique()} short one(s) inside the breakdown region, "
-        f"{int((~mg.converged).sum())} sign changes without a zero)"
+        f"{out}.png, {out}.csv ({grids[0].size} points), {out}_marginal.csv ({'; '.join(counts)})"
     )
 
 
@@ -600,6 +632,9 @@ def build_parser():
     pd.add_argument("--size-ratio", type=_range, required=True, metavar="LO:HI:N", help="ω grid")
     pd.add_argument("--mass-ratio", type=_range, required=True, metavar="LO:HI:N", help="μ grid")
     pd.add_argument("--log", action="store_true", help="log-spaced grid and log axes")
+    pd.add_argument("--sonine", type=int, choices=range(1, 7), metavar="K", default=None,
+                    help="also the converged Λ = 0 curves at Sonine order K (1-6; "
+                    "jaxgran.tracer_transport)")  # fmt: skip
     pd.add_argument(
         "--out", required=True, metavar="PREFIX", help="writes PREFIX.png, .csv, _marginal.csv"
     )

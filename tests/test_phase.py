@@ -106,3 +106,60 @@ def test_bad_grids():
         phase_diagram(CASES[0], W[::-1], M)
     with pytest.raises(ValueError, match="at least 2"):
         phase_diagram(CASES[0], W[:1], M)
+
+
+SMALL_W, SMALL_M = np.geomspace(0.2, 5, 9), np.geomspace(0.05, 20, 8)
+
+
+def test_converged_diagram_at_first_order_is_the_papers():
+    """sonine=1 (tracer_transport at K = P = P0 = 1) refines by regula falsi on its own
+    program, yet finds the zeros of the paper's Λ: the same edges, the same points."""
+    base = CASES[1]
+    first = phase_diagram(base, SMALL_W, SMALL_M)
+    one = phase_diagram(base, SMALL_W, SMALL_M, sonine=1)
+    np.testing.assert_allclose(one.grid["Lambda"], first.grid["Lambda"], rtol=1e-11, atol=1e-13)
+    np.testing.assert_array_equal(one.grid["Lambda_1"], first.grid["Lambda"])
+    a, b = first.marginal[first.marginal.converged], one.marginal[one.marginal.converged]
+    assert len(a) > 3 and list(a.along) == list(b.along)
+    np.testing.assert_allclose(b[["size_ratio", "mass_ratio"]], a[["size_ratio", "mass_ratio"]],
+                               rtol=1e-7)  # fmt: skip
+    assert one.sonine == 1 and b.settled.all() and np.all(abs(b.Lambda) < 1e-8)
+
+
+@pytest.mark.slow
+def test_converged_diagram_points_are_zeros_of_the_converged_lambda():
+    base = CASES[2]
+    d = phase_diagram(base, SMALL_W, SMALL_M, sonine=2)
+    ok = d.marginal[d.marginal.converged]
+    assert len(ok) > 3 and "settled" in ok and d.sonine == 2
+    for r in ok.sample(2, random_state=0).itertuples():  # recomputed by the public API
+        p = base.replace(size_ratio=r.size_ratio, mass_ratio=r.mass_ratio)
+        t = jg.tracer_transport.diffusion(p, K=2)
+        assert abs(float(t.Lambda)) < 1e-8
+        assert r.settled or not bool(t.settled)  # Λ's own move is one of the three
+    with pytest.raises(ValueError, match="sonine must be an integer >= 1"):
+        phase_diagram(base, SMALL_W, SMALL_M, sonine=0)
+
+
+@pytest.mark.slow
+def test_cli_draws_both_theories(tmp_path, capsys):
+    """phase-diagram --sonine K: the grid CSV has both Λ, the marginal CSV a method column."""
+    import pandas as pd
+
+    from jaxgran import cli
+
+    out = tmp_path / "pd"
+    args = ["phase-diagram", "--alpha", "0.8", "--phi", "0.1", "--gstar", "-1", "--log",
+            "--size-ratio", "0.2:5:9", "--mass-ratio", "0.05:20:8", "--out", str(out),
+            "--sonine", "1"]  # fmt: skip
+    assert cli.main(args) == 0
+    grid = pd.read_csv(f"{out}.csv")
+    assert list(grid.columns) == ["size_ratio", "mass_ratio", "Lambda", "Lambda_sonine1"]
+    np.testing.assert_allclose(grid.Lambda_sonine1, grid.Lambda, rtol=1e-11, atol=1e-13)
+    marginal = pd.read_csv(f"{out}_marginal.csv")
+    assert set(marginal.method) == {"first_sonine", "sonine1"}
+    assert marginal[marginal.method == "sonine1"].settled.all()
+    assert "sonine1:" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_:  # argparse: K in 1..6, one line
+        cli.main(args[:-1] + ["7"])
+    assert exit_.value.code == 2 and "invalid choice: 7" in capsys.readouterr().err
