@@ -70,12 +70,13 @@ def _alpha_curves(base: Params):
         return p, {k: np.asarray(v) for k, v in _coefficients(check_params(p)).items()}
 
 
-def _curve_rows(label, panel, series, p, quantity, raw, value):
+def _curve_rows(label, panel, series, p, quantity, raw, value, method="first_sonine"):
     return [
         dict(
             label=label,
             panel=panel,
             series=series,
+            method=method,
             **{f: float(np.asarray(getattr(p, f))[i]) for f in PARAM_COLUMNS},
             quantity=quantity,
             raw=raw[i],
@@ -112,14 +113,34 @@ def fig1(out="figures"):
 
 
 def _density_figure(label, key, text):
+    """D_T* or D* (``key``) over its elastic value along α, first Sonine (black) and at Sonine
+    order :data:`jaxgran.boundaries.ORDER` from the cache (red; open circles: not settled)."""
+    from . import boundaries
+
+    cached = boundaries.load(boundaries.CURVES)
     fig, axes = _panels(3)
     rows = []
     for ax, panel, phi in zip(axes, PANELS, [0.0, 0.1, 0.2]):
         for (w, m), ls in zip(MIXTURES_FIG23, ["-", "--"]):
             p, c = _alpha_curves(Params(size_ratio=w, mass_ratio=m, phi=phi))
             value = c[key] / c[key][-1]
+            series = f"omega={w:g},mu={m:g}"
             ax.plot(ALPHAS, value, ls, color="k", label=f"$\\omega={w:g}$, $\\mu={m:g}$")
-            rows += _curve_rows(label, panel, f"omega={w:g},mu={m:g}", p, key, c[key], value)
+            rows += _curve_rows(label, panel, series, p, key, c[key], value)
+            mine = cached[(cached.size_ratio == w) & (cached.mass_ratio == m) & (cached.phi == phi)]
+            mine = mine.sort_values("alpha")
+            raw = mine[key].to_numpy()
+            K = boundaries.ORDER
+            ax.plot(mine.alpha, raw / raw[-1], ls, color=CONVERGED_COLOR, lw=1.2,
+                    label=f"Sonine {K}" if ls == "-" else None)  # fmt: skip
+            loose = mine[~mine.settled]
+            ax.plot(loose.alpha, loose[key] / raw[-1], "o", mfc="none", ms=3, mew=0.6,
+                    color=CONVERGED_COLOR)  # fmt: skip
+            q = Params(alpha=mine.alpha.to_numpy(), alpha0=mine.alpha.to_numpy(),
+                       size_ratio=np.full(len(mine), w), mass_ratio=np.full(len(mine), m),
+                       phi=np.full(len(mine), phi), lam=np.ones(len(mine)),
+                       gstar=np.zeros(len(mine)))  # fmt: skip
+            rows += _curve_rows(label, panel, series, q, key, raw, raw / raw[-1], f"sonine{K}")
         ax.set_title(f"({panel}) $\\phi={phi:g}$")
         ax.set_xlabel(r"$\alpha=\alpha_0$")
         ax.set_ylabel(text)
@@ -143,7 +164,7 @@ SIZE_RATIOS = np.geomspace(0.1, 10.0, 81)
 MASS_RATIOS = np.geomspace(0.01, 100.0, 81)
 
 
-def _marginal_rows(label, panel, series, base, diagram):
+def _marginal_rows(label, panel, series, base, marginal, method):
     fixed = {
         f: float(getattr(base, f)) for f in PARAM_COLUMNS if f not in ("size_ratio", "mass_ratio")
     }
@@ -152,6 +173,7 @@ def _marginal_rows(label, panel, series, base, diagram):
             label=label,
             panel=panel,
             series=series,
+            method=method,
             branch=int(r.branch),
             **fixed,
             size_ratio=r.size_ratio,
@@ -160,51 +182,61 @@ def _marginal_rows(label, panel, series, base, diagram):
             converged=bool(r.converged),
             breakdown=bool(r.breakdown),
             artefact=bool(r.artefact),
+            settled=bool(getattr(r, "settled", True)),
         )
-        for r in diagram.marginal.itertuples()
+        for r in marginal.itertuples()
     ]
 
 
+CONVERGED_COLOR = "tab:red"
+
+
 def _segregation_figure(label, panels):
-    """``panels``: list of (title, [(series, base Params, linestyle, shade), ...])."""
+    """``panels``: list of (title, [(series, base Params, linestyle, shade), ...]); each
+    curve drawn in first Sonine and, from :mod:`jaxgran.boundaries`' cache, at Sonine order
+    :data:`jaxgran.boundaries.ORDER` (red; open circles where it has not settled)."""
+    from . import boundaries
+
+    cached = boundaries.load()
     fig, axes = _panels(len(panels), width=4.4, height=3.9)
     rows = []
     for ax, panel, (title, curves) in zip(axes, PANELS, panels):
         for series, base, ls, shade in curves:
             d = phase_diagram(base, SIZE_RATIOS, MASS_RATIOS)
             plot_phase_diagram(d, ax, linestyle=ls, label=series, shade=shade, poles=shade)
-            rows += _marginal_rows(label, panel, series, base, d)
+            rows += _marginal_rows(
+                label, panel, series, check_params(base), d.marginal, "first_sonine"
+            )
+            mine = (cached.label == label) & (cached.panel == panel) & (cached.series == series)
+            mg = cached[mine]
+            K = boundaries.ORDER
+            for k, (_, branch) in enumerate(mg[mg.converged & ~mg.artefact].groupby("branch")):
+                ax.plot(branch.size_ratio, branch.mass_ratio, color=CONVERGED_COLOR, linestyle=ls,
+                        lw=1.2, label=f"{series}, Sonine {K}" if k == 0 else None)  # fmt: skip
+            loose = mg[mg.converged & ~mg.artefact & ~mg.settled]
+            if len(loose):
+                ax.plot(loose.size_ratio, loose.mass_ratio, "o", mfc="none", ms=3, mew=0.6,
+                        color=CONVERGED_COLOR, label=f"not settled at K = {K}")  # fmt: skip
+            rows += _marginal_rows(label, panel, series, check_params(base), mg, f"sonine{K}")
         ax.set_title(f"({panel}) {title}" if len(panels) > 1 else title)
-        ax.legend(loc="best", fontsize=7)
+        ax.legend(loc="best", fontsize=6)
     return fig, rows
 
 
-def fig_seg1(out="figures"):
-    """Fig. seg1: marginal curve Λ = 0, dilute (φ = 0), α = α0 = 0.9, g* = 0, Δ0 = Δ/2."""
+def _seg1_panels():
     base = Params(alpha=0.9, alpha0=0.9, phi=0.0, lam=0.5, gstar=0.0)
-    fig, rows = _segregation_figure(
-        "fig_seg1",
-        [
-            (
-                r"$\phi=0$, $\alpha=\alpha_0=0.9$, $g^*=0$, $\lambda=1/2$",
-                [(r"$\Lambda=0$", base, "-", True)],
-            )
-        ],
-    )
-    return _save(fig, rows, "fig_seg1", out)
+    title = r"$\phi=0$, $\alpha=\alpha_0=0.9$, $g^*=0$, $\lambda=1/2$"
+    return [(title, [(r"$\Lambda=0$", base, "-", True)])]
 
 
-def fig_seg1b(out="figures"):
-    """Fig. seg1b: Λ = 0 at φ = 0.1, α0 = 0.9, g* = 0, Δ0 = Δ/2, α = 0.9 (a), 0.6 (b)."""
-    panels = [
+def _seg1b_panels():
+    return [
         (
             f"$\\alpha={a:g}$, $\\alpha_0=0.9$, $\\phi=0.1$",
             [(r"$\Lambda=0$", Params(alpha=a, alpha0=0.9, phi=0.1, lam=0.5), "-", True)],
         )
         for a in (0.9, 0.6)
     ]
-    fig, rows = _segregation_figure("fig_seg1b", panels)
-    return _save(fig, rows, "fig_seg1b", out)
 
 
 def _alpha_pair_panels(gstar, gtext):
@@ -225,17 +257,47 @@ def _alpha_pair_panels(gstar, gtext):
     ]
 
 
+SEGREGATION_PANELS = {
+    "fig_seg1": _seg1_panels,
+    "fig_seg1b": _seg1b_panels,
+    "fig_seg2": lambda: _alpha_pair_panels(-math.inf, r"$|g^*|\to\infty$"),
+    "fig_seg3": lambda: _alpha_pair_panels(-1.0, r"$|g^*|=1$"),
+}
+"""The panels of each segregation figure: (title, [(series, base, linestyle, shade), ...])."""
+
+
+def segregation_diagrams():
+    """(label, panel, series, base) of every Λ = 0 diagram of the segregation figures."""
+    for label, panels in SEGREGATION_PANELS.items():
+        for panel, (_, curves) in zip(PANELS, panels()):
+            for series, base, _, _ in curves:
+                yield label, panel, series, base
+
+
+def _segregation(label, out):
+    fig, rows = _segregation_figure(label, SEGREGATION_PANELS[label]())
+    return _save(fig, rows, label, out)
+
+
+def fig_seg1(out="figures"):
+    """Fig. seg1: marginal curve Λ = 0, dilute (φ = 0), α = α0 = 0.9, g* = 0, Δ0 = Δ/2."""
+    return _segregation("fig_seg1", out)
+
+
+def fig_seg1b(out="figures"):
+    """Fig. seg1b: Λ = 0 at φ = 0.1, α0 = 0.9, g* = 0, Δ0 = Δ/2, α = 0.9 (a), 0.6 (b)."""
+    return _segregation("fig_seg1b", out)
+
+
 def fig_seg2(out="figures"):
     """Fig. seg2: Λ = 0 for |g*| → ∞, α = α0 = 0.8 (solid) and 1 (dashed),
     φ = 0 (a), 0.1 (b), 0.2 (c), Δ = Δ0 (shading: α = 0.8)."""
-    fig, rows = _segregation_figure("fig_seg2", _alpha_pair_panels(-math.inf, r"$|g^*|\to\infty$"))
-    return _save(fig, rows, "fig_seg2", out)
+    return _segregation("fig_seg2", out)
 
 
 def fig_seg3(out="figures"):
     """Fig. seg3: as Fig. seg2 with |g*| = 1 (g* = −1, the paper's sign convention)."""
-    fig, rows = _segregation_figure("fig_seg3", _alpha_pair_panels(-1.0, r"$|g^*|=1$"))
-    return _save(fig, rows, "fig_seg3", out)
+    return _segregation("fig_seg3", out)
 
 
 def fig_sonine_convergence(out="figures", orders=None):

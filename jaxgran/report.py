@@ -28,7 +28,7 @@ def _cell(column, text):
     """A CSV cell read back: text for the label and method, an int for the collision count
     (written ``2462523``, or ``2462523.0`` by earlier versions) and the particle numbers, a
     float otherwise."""
-    if column in ("label", "method", "series", "effect"):
+    if column in ("label", "method", "series", "effect", "panel"):
         return text
     if column in ("sonine_settled", "drifting", "converged_settled"):
         return text == "True"
@@ -175,6 +175,27 @@ def _segregation(rows):
     ]
 
 
+def _boundary_shift(rows):
+    """Per segregation diagram: how the converged Λ = 0 boundary moved from first Sonine's."""
+    head = ["figure", "series", "α", "α0", "φ", "λ", "g*", "verdict flipped",
+            "ω where μ moved > 10%", "largest paired μ shift", "settled at K"]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        line = [f"{r['label']}({r['panel']})", r["series"].replace("$", "").replace("\\", ""),
+                *(_g(r[k]) for k in ("alpha", "alpha0", "phi", "lam", "gstar")),
+                f"{100 * r['flipped']:.0f}% of the grid", f"{100 * r['omega_moved']:.0f}%",
+                f"{100 * r['max_shift']:.0f}%", f"{100 * r['settled']:.0f}%"]  # fmt: skip
+        lines.append("| " + " | ".join(line) + " |")
+    return lines + [
+        "",
+        f"Sonine order K = {int(rows[0]['K'])} (P = P0 = K, the gas's own response in) on a "
+        "41 × 41 grid, ω ∈ [0.1, 10], μ ∈ [0.01, 100]; a boundary moved at an ω where a "
+        "crossing of either theory has no partner of the other within 10% in μ; the paired "
+        "shift is the largest |μ_K/μ_1 − 1| of those within it; settled: the share of "
+        "converged marginal points whose Λ moved < 1% of its scale from K − 1.",
+    ]
+
+
 def validation_markdown(folder="figures") -> str:
     """The text of ``docs/validation.md`` from the CSVs in ``folder``."""
     parts = [_INTRO.strip()]
@@ -189,6 +210,18 @@ def validation_markdown(folder="figures") -> str:
         if rows:
             parts.append(f"## {title}\n\nFrom `figures/{label}.csv`.\n\n" + _table(table, rows,
                          os.path.join(folder, f"{label}.csv")))  # fmt: skip
+    from importlib import resources
+
+    from .boundaries import SHIFT
+
+    with resources.as_file(SHIFT) as path:
+        if os.path.exists(path):
+            rows = [read_row(path, n, r) for n, r in csv_rows(path)]
+            parts.append(
+                "## Segregation boundaries beyond first Sonine (fig_seg1–3)\n\nFrom "
+                "`jaxgran/data/boundary_shift.csv` (`python -m jaxgran.boundaries`).\n\n"
+                + _table(_boundary_shift, rows, path)
+            )
     return "\n\n".join(parts) + "\n"
 
 

@@ -84,7 +84,8 @@ SETTLED = sonine.SETTLED
 """D_T*, D* and Λ are ``settled`` when each moved by less than this from one order lower
 (K − 1, P − 1, P0 − 1, none below 1), relative to max(|X|, D0*) for X = D_T*, D* (the three
 enter Λ on one footing, and D_T* passes through 0) and for Λ to the larger of |Λ| and the size
-of its two terms, (|ξD_T*| + |(D0* + D*)(g* + p_T)|)/(ξD0*) (|Λ/g*| when |g*| = ∞)."""
+of its two terms, (|ξD_T*| + |(D0* + D*)(g* + p_T)|)/(ξD0*) ((|D0*| + |D*|)/(ξD0*), those of
+Λ/|g*|, when |g*| = ∞: at a zero of Λ its own size is no scale)."""
 
 
 def _slopes(c, dtype):
@@ -172,7 +173,10 @@ def _coefficients(p: Params, K: int, P: int, P0: int, response: bool, pressure: 
     lam = (xi * DT - (D0 + D) * drive) / (xi * D0)
     lam = jnp.where(finite, lam, -jnp.sign(gstar) * (D0 + D) / (xi * D0))
     # the size of Λ's two terms: the scale its change is measured against
-    scale = jnp.where(finite, (jnp.abs(xi * DT) + jnp.abs((D0 + D) * drive)) / (xi * D0), 0.0)
+    terms = jnp.where(
+        finite, jnp.abs(xi * DT) + jnp.abs((D0 + D) * drive), jnp.abs(D0) + jnp.abs(D)
+    )
+    scale = terms / (xi * D0)
     return (D0, DT, D, lam), (x, y, beta), (m.residual, jnp.maximum(jnp.abs(lam), scale))
 
 

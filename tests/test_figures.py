@@ -33,10 +33,11 @@ def test_files_exist_and_are_not_empty(figures_dir, label):
 def test_curve_csv_values_are_the_library_values(figures_dir, label):
     df = pd.read_csv(figures_dir / f"{label}.csv")
     assert set(df.panel) == {"a", "b", "c"}
-    for r in df.sample(8, random_state=1).itertuples():
+    first = df[df.method == "first_sonine"]  # the converged rows: tests/test_boundaries.py
+    for r in first.sample(8, random_state=1).itertuples():
         p = jg.Params(**{f: getattr(r, f) for f in PARAMS})
         np.testing.assert_allclose(r.raw, jg.coefficients(p)[r.quantity], rtol=1e-10)
-    for _, g in df.groupby(["panel", "series", "quantity"]):
+    for _, g in df.groupby(["panel", "series", "quantity", "method"]):
         g = g.sort_values("alpha")
         assert g.alpha.iloc[-1] == 1.0
         if g.quantity.iloc[0] != "DTtilde":  # normalized by the elastic value
@@ -47,9 +48,9 @@ def test_curve_csv_values_are_the_library_values(figures_dir, label):
 def test_marginal_csv_points_are_zeros_of_lambda(figures_dir, label):
     df = pd.read_csv(figures_dir / f"{label}.csv")
     ok = df[df.converged]
-    assert len(ok) > 20
+    assert len(ok) > 20 and set(df.method) == {"first_sonine", "sonine4"}
     assert np.all(abs(ok.Lambda) < 1e-8)
-    for r in ok.sample(6, random_state=2).itertuples():
+    for r in ok[ok.method == "first_sonine"].sample(6, random_state=2).itertuples():
         p = jg.Params(**{f: getattr(r, f) for f in PARAMS})
         assert abs(jg.thermal_diffusion_factor(p)) < 1e-8
 
