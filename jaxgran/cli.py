@@ -174,7 +174,15 @@ def _report(args):
     if not os.path.isdir(args.figures):
         raise ValueError(f"--figures {args.figures!r} is not a folder")
     check_writable(args.out, "--out")
+    check_writable(args.results, "--results")
     print(write_validation(args.figures, args.out))
+    _write_results(args)
+
+
+def _write_results(args):
+    from .results import write_results
+
+    print(write_results(args.figures, args.results))
 
 
 def _phase_diagram(args):
@@ -622,9 +630,16 @@ def build_parser():
     figs.add_argument("--out", default="figures", help="output folder (default: figures)")
     figs.set_defaults(run=_figures)
 
-    rep = sub.add_parser("report", help="docs/validation.md from the simulation figures' CSVs")
+    rep = sub.add_parser(
+        "report", help="docs/validation.md and docs/results.md from the figures' CSVs"
+    )
     rep.add_argument("--figures", default="figures", help="the CSVs' folder (default figures)")
     rep.add_argument("--out", default=os.path.join("docs", "validation.md"), help="output file")
+    rep.add_argument(
+        "--results",
+        default=os.path.join("docs", "results.md"),
+        help="what the runs show, from the same CSVs (default docs/results.md)",
+    )
     rep.set_defaults(run=_report)
 
     pd = sub.add_parser("phase-diagram", help="sign of Λ over an (ω, μ) grid and its Λ = 0 curves")

@@ -19,8 +19,8 @@ tracer groups × replicas; in brackets the deviation from the first-Sonine theor
 the paper's). "converged" is the Galerkin–Sonine solution of the same Enskog equation
 (`jaxgran.sonine`, P = P0 = K = 6; a `*` would mark a point whose truncation has not settled);
 in case II, γ0 and the gas and tracer kurtosis a2, b2 of the DSMC beside it. The run settings
-are in [simulations.md](simulations.md); what the numbers show is discussed there and in the
-[README](../README.md).
+are in [simulations.md](simulations.md); what the numbers show is summed up in
+[results.md](results.md), generated from the same CSVs.
 """
 
 

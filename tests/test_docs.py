@@ -15,6 +15,7 @@ from conftest import run_python
 
 import jaxgran as jg
 from jaxgran.report import validation_markdown
+from jaxgran.results import results_markdown
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "benchmarks/README.md"]
@@ -25,6 +26,14 @@ def test_validation_tables_are_generated_from_the_figure_csvs():
     committed = (ROOT / "docs" / "validation.md").read_text()
     assert committed == validation_markdown(ROOT / "figures"), (
         "docs/validation.md is stale: run `jaxgran report`"
+    )
+
+
+def test_results_are_generated_from_the_figure_csvs():
+    """docs/results.md is exactly what ``jaxgran report`` makes of figures/*.csv."""
+    committed = (ROOT / "docs" / "results.md").read_text()
+    assert committed == results_markdown(ROOT / "figures"), (
+        "docs/results.md is stale: run `jaxgran report`"
     )
 
 
