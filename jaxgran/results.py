@@ -33,6 +33,13 @@ def _rows(folder, label):
     return out
 
 
+def _images(folder, *labels):
+    """The figures' images beside their numbers (links from docs/ to figures/), where drawn."""
+    shown = [f"![{label}](../figures/{label}.png)" for label in labels
+             if os.path.exists(os.path.join(folder, f"{label}.png"))]  # fmt: skip
+    return "\n\n" + " ".join(shown) if shown else ""
+
+
 def _pct(x):
     return f"{100 * x:+.0f}%"
 
@@ -194,7 +201,9 @@ def results_markdown(folder="figures") -> str:
             "`fig.simcaseII.csv`: the points within max(3%, 2σ) of first Sonine (the paper's "
             "theory) and of the converged Sonine solution (`jaxgran.sonine`). The DSMC solves "
             "the Enskog equation that both approximate; the MD has the correlations the "
-            "Enskog theory leaves out.\n\n" + _table(_agreement, rows, path("fig.simcaseI"))
+            "Enskog theory leaves out.\n\n"
+            + _table(_agreement, rows, path("fig.simcaseI"))
+            + _images(folder, "fig.simcaseI", "fig.simcaseII")
         )
         parts.append(
             "## Elastic references\n\nD0*(1) against first Sonine, which is the Enskog "
@@ -206,6 +215,7 @@ def results_markdown(folder="figures") -> str:
             "## Case III: the density effect\n\nFrom `figures/fig.simcaseIII.csv` (one "
             "λ = 4 tracer in 4000 disks, the paper's set-up).\n\n"
             + _table(_case_three, rows["fig.simcaseIII"], path("fig.simcaseIII"))
+            + _images(folder, "fig.simcaseIII")
         )
     for label, who in (("fig.MSD", "MD"), ("fig.MSD_dsmc", "DSMC")):
         if label in rows:
@@ -218,20 +228,25 @@ def results_markdown(folder="figures") -> str:
                 "distinct from the final one beyond 3σ; z > 0 when the transient D is "
                 "larger, the paper's order), and the largest local slope "
                 "¼ d⟨Δr²⟩/dt up to 10τ (its error that of the slope only) and when it is "
-                "reached.\n\n" + _table(lambda rs, tau=tau: _msd(rs, tau), some, path(label))
+                "reached.\n\n"
+                + _table(lambda rs, tau=tau: _msd(rs, tau), some, path(label))
+                + _images(folder, label)
             )
     if "fig.MSD_size" in rows:
         parts.append(
             "## Box size and tracer number (fig.MSD_size)\n\nFrom "
             "`figures/fig.MSD_size.csv` (α = 0.2, λ = 4, nσ² = 0.4).\n\n"
             + _table(_msd_size, rows["fig.MSD_size"], path("fig.MSD_size"))
+            + _images(folder, "fig.MSD_size")
         )
     if "fig.cloud" in rows:
         parts.append(
             "## The tracer's cloud (fig.cloud)\n\nFrom `figures/fig.cloud.csv`, fig.MSD's "
             "runs: the gas's density and temperature profiles around the tracer and around a "
             "gas particle, and the tracer's excess over the gas particle's averaged over "
-            "1σ–3σ.\n\n" + _table(_cloud, rows["fig.cloud"], path("fig.cloud"))
+            "1σ–3σ.\n\n"
+            + _table(_cloud, rows["fig.cloud"], path("fig.cloud"))
+            + _images(folder, "fig.cloud")
         )
     if "fig.segregation" in rows:
         parts.append(
@@ -239,6 +254,7 @@ def results_markdown(folder="figures") -> str:
             "`figures/fig.segregation.csv`; the runs one by one are in "
             "[validation.md](validation.md).\n\n"
             + _table(_segregation, rows["fig.segregation"], path("fig.segregation"))
+            + _images(folder, "fig.segregation")
         )
     return "\n\n".join(parts) + "\n"
 
