@@ -63,7 +63,11 @@ def _agreement(rows):
         ("fig.simcaseII", "DSMC", "D0*", "D0", "D0_err", "theory_D0", "theory_D0_sonine"),
         ("fig.simcaseII", "MD", "D0*", "D0", "D0_err", "theory_D0", "theory_D0_sonine"),
     ):  # fmt: skip
-        some = [r for r in rows.get(label, []) if r["method"] == method and value in r]
+        some = [
+            r
+            for r in rows.get(label, [])
+            if r["method"] == method and value in r and not (value == "ratio" and r["alpha"] == 1.0)
+        ]  # the references: 1 by making
         if not some:
             continue
         first = sum(_within(r, r[value], r[theory], r[error]) for r in some)
@@ -206,9 +210,9 @@ def results_markdown(folder="figures") -> str:
             + _images(folder, "fig.simcaseI", "fig.simcaseII")
         )
         parts.append(
-            "## Elastic references\n\nD0*(1) against first Sonine, which is the Enskog "
-            "value at α = 1 only up to its Sonine correction; the MD's excess grows with "
-            "density (correlated motion).\n\n" + _table(_elastic, rows, path("fig.simcaseIII"))
+            "## Elastic references\n\nD0*(1) against first Sonine, which misses the "
+            "Enskog value at α = 1 by its Sonine correction and, for the MD, the correlated "
+            "motion of the dense gas.\n\n" + _table(_elastic, rows, path("fig.simcaseIII"))
         )
     if "fig.simcaseIII" in rows:
         parts.append(
