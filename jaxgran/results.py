@@ -176,13 +176,30 @@ def _cloud(rows):
     return lines + ["", f"Contact is the first bin, r = {_g(r0)}σ; n and T are the gas's."]
 
 
+def _span(values, fmt):
+    lo, hi = min(values), max(values)
+    return format(lo, fmt) if lo == hi else f"{lo:{fmt}} … {hi:{fmt}}"
+
+
 def _segregation(rows):
-    agree = sum(r["effect"] == ("BNE" if r["first_sonine_with_T"] < 1 else "RBNE") for r in rows)
-    within = sum(abs(r["slope"] - r["first_sonine_with_T"]) <= 2 * r["slope_err"] for r in rows)
-    return [
-        f"Of the {len(rows)} runs, {agree} find the BNE/RBNE verdict of first Sonine with the "
-        f"measured T gradient, and {within} a slope s within 2 errors of it."
-    ]
+    """Per series: the slope's excess over each theory (with the run's own ∇T), in units of s
+    and of its error."""
+    head = ["series", "runs", "verdicts as first Sonine's", "s − first Sonine", "in errors",
+            "s − converged", "s − elastic thermo", "in errors"]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for series in dict.fromkeys(r["series"] for r in rows):
+        some = [r for r in rows if r["series"] == series]
+        agree = sum(r["effect"] == ("BNE" if r["first_sonine_with_T"] < 1 else "RBNE")
+                    for r in some)  # fmt: skip
+        first = [r["slope"] - r["first_sonine_with_T"] for r in some]
+        conv = [r["slope"] - r["converged_with_T"] for r in some if "converged_with_T" in r]
+        elastic = [r["slope"] - r["elastic_thermo"] for r in some]
+        line = [series, str(len(some)), f"{agree} of {len(some)}", _span(first, "+.2f"),
+                _span([d / r["slope_err"] for d, r in zip(first, some)], "+.1f"),
+                _span(conv, "+.2f") if conv else "–", _span(elastic, "+.2f"),
+                _span([d / r["slope_err"] for d, r in zip(elastic, some)], "+.1f")]  # fmt: skip
+        lines.append("| " + " | ".join(line) + " |")
+    return lines
 
 
 def results_markdown(folder="figures") -> str:
@@ -255,8 +272,10 @@ def results_markdown(folder="figures") -> str:
     if "fig.segregation" in rows:
         parts.append(
             "## Segregation in gravity (fig.segregation)\n\nFrom "
-            "`figures/fig.segregation.csv`; the runs one by one are in "
-            "[validation.md](validation.md).\n\n"
+            "`figures/fig.segregation.csv`: the tracers' slope s = d ln n0/d ln n against first "
+            "Sonine and the converged theory (both with the run's own T gradient) and "
+            "equilibrium's μξ − φ∂(μ0^ex/T)/∂φ (exact for elastic disks); the runs one by one "
+            "are in [validation.md](validation.md).\n\n"
             + _table(_segregation, rows["fig.segregation"], path("fig.segregation"))
             + _images(folder, "fig.segregation")
         )
