@@ -37,6 +37,19 @@ def test_results_are_generated_from_the_figure_csvs():
     )
 
 
+def test_report_writes_both_generated_pages(tmp_path, monkeypatch):
+    """``jaxgran report`` writes validation.md and results.md, each as committed; XLA_FLAGS is
+    restored after the in-process CLI sets it."""
+    from jaxgran import cli
+
+    monkeypatch.setenv("XLA_FLAGS", "")
+    out, results = tmp_path / "validation.md", tmp_path / "results.md"
+    argv = ["report", "--figures", str(ROOT / "figures"), "--out", str(out)]
+    assert cli.main([*argv, "--results", str(results)]) == 0
+    assert out.read_text() == (ROOT / "docs" / "validation.md").read_text()
+    assert results.read_text() == (ROOT / "docs" / "results.md").read_text()
+
+
 @pytest.mark.parametrize("page", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_relative_link_and_image_resolves(page):
     text = page.read_text()
