@@ -15,6 +15,7 @@ from conftest import run_python
 
 import jaxgran as jg
 from jaxgran.report import validation_markdown
+from jaxgran.results import results_markdown
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "benchmarks/README.md"]
@@ -26,6 +27,27 @@ def test_validation_tables_are_generated_from_the_figure_csvs():
     assert committed == validation_markdown(ROOT / "figures"), (
         "docs/validation.md is stale: run `jaxgran report`"
     )
+
+
+def test_results_are_generated_from_the_figure_csvs():
+    """docs/results.md is exactly what ``jaxgran report`` makes of figures/*.csv."""
+    committed = (ROOT / "docs" / "results.md").read_text()
+    assert committed == results_markdown(ROOT / "figures"), (
+        "docs/results.md is stale: run `jaxgran report`"
+    )
+
+
+def test_report_writes_both_generated_pages(tmp_path, monkeypatch):
+    """``jaxgran report`` writes validation.md and results.md, each as committed; XLA_FLAGS is
+    restored after the in-process CLI sets it."""
+    from jaxgran import cli
+
+    monkeypatch.setenv("XLA_FLAGS", "")
+    out, results = tmp_path / "validation.md", tmp_path / "results.md"
+    argv = ["report", "--figures", str(ROOT / "figures"), "--out", str(out)]
+    assert cli.main([*argv, "--results", str(results)]) == 0
+    assert out.read_text() == (ROOT / "docs" / "validation.md").read_text()
+    assert results.read_text() == (ROOT / "docs" / "results.md").read_text()
 
 
 @pytest.mark.parametrize("page", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
