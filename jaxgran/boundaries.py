@@ -29,8 +29,11 @@ __all__ = ["CURVES", "DATA", "ORDER", "SHIFT", "compute", "curves", "load", "shi
 
 ORDER = 4
 """The Sonine order K = P = P0 of the cached boundaries."""
-SIZE_RATIOS = np.geomspace(0.1, 10.0, 41)  # the figures' range, every other first-Sonine node
-MASS_RATIOS = np.geomspace(0.01, 100.0, 41)
+# the figures' range; no node at ω = 1 or μ = 1, where Λ = 0 exactly for a mechanically
+# equivalent tracer (and at φ = 0, α = 1 along all of μ = 1): a node there is a zero whose sign
+# is rounding
+SIZE_RATIOS = np.geomspace(0.1, 10.0, 40)
+MASS_RATIOS = np.geomspace(0.01, 100.0, 40)
 MOVED = 0.1
 """A boundary "moved" at a given ω where its μ changed by more than this fraction, or where a
 crossing of one theory has none of the other within a factor 1 + MOVED."""

@@ -214,9 +214,11 @@ def _segregation_figure(label, panels):
                 ax.plot(branch.size_ratio, branch.mass_ratio, color=CONVERGED_COLOR, linestyle=ls,
                         lw=1.2, label=f"{series}, Sonine {K}" if k == 0 else None)  # fmt: skip
             loose = mg[mg.converged & ~mg.artefact & ~mg.settled]
+            noted = f"not settled at K = {K}" in ax.get_legend_handles_labels()[1]
             if len(loose):
                 ax.plot(loose.size_ratio, loose.mass_ratio, "o", mfc="none", ms=3, mew=0.6,
-                        color=CONVERGED_COLOR, label=f"not settled at K = {K}")  # fmt: skip
+                        color=CONVERGED_COLOR,
+                        label=None if noted else f"not settled at K = {K}")  # fmt: skip
             rows += _marginal_rows(label, panel, series, check_params(base), mg, f"sonine{K}")
         ax.set_title(f"({panel}) {title}" if len(panels) > 1 else title)
         ax.legend(loc="best", fontsize=6)

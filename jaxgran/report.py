@@ -189,7 +189,7 @@ def _boundary_shift(rows):
     return lines + [
         "",
         f"Sonine order K = {int(rows[0]['K'])} (P = P0 = K, the gas's own response in) on a "
-        "41 × 41 grid, ω ∈ [0.1, 10], μ ∈ [0.01, 100]; a boundary moved at an ω where a "
+        "40 × 40 grid, ω ∈ [0.1, 10], μ ∈ [0.01, 100]; a boundary moved at an ω where a "
         "crossing of either theory has no partner of the other within 10% in μ; the paired "
         "shift is the largest |μ_K/μ_1 − 1| of those within it; settled: the share of "
         "converged marginal points whose Λ moved < 1% of its scale from K − 1.",
