@@ -64,7 +64,7 @@ def test_every_relative_link_and_image_resolves(page):
 
 def test_readme_is_short_and_starts_with_the_two_commands():
     readme = (ROOT / "README.md").read_text()
-    assert len(readme.encode()) <= 8500
+    assert len(readme.encode()) <= 6000
     block = readme.split("```bash\n", 1)[1].split("```", 1)[0]
     assert ".venv/bin/jaxgran figures" in block and ".venv/bin/python -m pytest" in block
     assert "2410.18874" in readme and "LICENSE" in readme and "CITATION.cff" in readme
