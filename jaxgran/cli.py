@@ -532,12 +532,14 @@ def _add_simulation(parser, tracers, density_required=False):
 
 
 def _add_engine(parser, what, same):
+    from .sim.engines import ENGINES
+
+    kinds = [f"{e.name} ({e.summary}; the default on {e.default_on})" for e in ENGINES.values()]
     parser.add_argument(
         "--engine",
-        choices=("numba", "jax"),
+        choices=tuple(ENGINES),
         default=None,
-        help=f"{what}: numba (compiled, replicas in parallel threads; the default on a CPU) or "
-        f"jax (vmap lockstep; the default on an accelerator); {same}",
+        help=f"{what}: {' or '.join(kinds)}; {same}",
     )
 
 

@@ -462,3 +462,27 @@ def test_default_engine_is_numba_on_a_cpu_and_jax_on_an_accelerator(monkeypatch)
     assert driver.check_engine(None) == "jax" and driver.check_engine("numba") == "numba"
     with pytest.raises(ValueError, match="engine must be 'numba' or 'jax'"):
         driver.check_engine("cuda")
+
+
+def test_one_engine_registry_and_one_default_rule(monkeypatch):
+    """Every call without an engine gets the one rule's (a traced state: jax; a run between
+    walls: numba, the one engine that runs them), and the CLI offers what the registry
+    holds."""
+    from jaxgran import cli
+    from jaxgran.sim import engines
+
+    for name in ("dsmc", "md"):  # every engine of every simulator provides the contract
+        assert all(isinstance(e.load(name), engines.Engine) for e in engines.ENGINES.values())
+    assert engines.default_engine(traced=True) == "jax"
+    with pytest.raises(ValueError, match="a traced state needs engine='jax', got 'numba'"):
+        engines.check_engine("numba", traced=True)
+    with pytest.raises(ValueError, match="gravity needs engine='numba', got 'jax'"):
+        engines.check_engine("jax", ("numba",), why="gravity")
+    monkeypatch.setattr(engines.jax, "default_backend", lambda: "gpu")
+    assert engines.default_engine() == "jax" and engines.default_engine(("numba",)) == "numba"
+    other = dataclasses.replace(engines.ENGINES["jax"], name="other")
+    monkeypatch.setitem(engines.ENGINES, "other", other)
+    args = cli.build_parser().parse_args(["dsmc", "--alpha", "0.8", "--engine", "other"])
+    assert args.engine == "other"
+    with pytest.raises(ValueError, match="engine must be 'numba', 'jax' or 'other'"):
+        engines.check_engine("cuda")

@@ -30,7 +30,7 @@ DSMC_CHECKS = (
 FLOAT32 = {
     "md": (
         "c = md.make_config(p, particles=120, tracers=2, max_lag=10)\n"
-        "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50)\n"
+        "s = md.advance(md.init(p, c, jax.random.PRNGKey(0)), c, 50, engine='jax')\n"
         "assert s.particles.slots.dtype == np.float32, s.particles.slots.dtype\n"
         "assert float(md.min_gap(s, c)) > -1e-3\n"
         "floats = [x for x in jax.tree_util.tree_leaves(s) if x is not s.events.time]\n"
@@ -45,7 +45,8 @@ FLOAT32 = {
     "dsmc": (
         "c = dsmc.make_config(p, particles=300, tracers=8, max_lag=20)\n"
         # 421 steps: 21 after the last exact recomputation of the moments
-        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421)\n" + DSMC_CHECKS
+        "s = dsmc.advance(dsmc.init(p, c, jax.random.PRNGKey(0)), c, 421, engine='jax')\n"
+        + DSMC_CHECKS
     ),
     "dsmc-numba": (
         "c = dsmc.make_config(p, particles=300, tracers=8, max_lag=20)\n"

@@ -5,11 +5,12 @@ the tracers' segregation.
 A simulator is a model (the constants taken from :class:`~jaxgran.Params`), a state (a pytree
 of named sub-pytrees: particles, tallies, :class:`~.observables.MSD`,
 :class:`~.observables.Sums`, …) and engines that advance that state: a compiled numba loop
-(the default on a CPU) and a traceable JAX loop (``jit``/``vmap``, accelerators). One driver
-(:mod:`.driver`) runs any of them: chunks, progress, checkpoints (:mod:`.checkpoint`),
-equilibration, sampling and timing.
+(the default on a CPU) and a traceable JAX loop (``jit``/``vmap``, accelerators); what an
+engine provides, and which one a call gets, is :mod:`.engines`'. One driver (:mod:`.driver`)
+runs any of them: chunks, progress, checkpoints (:mod:`.checkpoint`), equilibration, sampling
+and timing.
 """
 
-from . import checkpoint, column, driver, dsmc, md, observables
+from . import checkpoint, column, driver, dsmc, engines, md, observables
 
-__all__ = ["checkpoint", "column", "driver", "dsmc", "md", "observables"]
+__all__ = ["checkpoint", "column", "driver", "dsmc", "engines", "md", "observables"]

@@ -8,7 +8,6 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import functools
-import importlib
 import math
 import operator
 import os
@@ -24,6 +23,7 @@ from .._io import check_writable
 from .._progress import Progress
 from ..checks import unchecked
 from . import checkpoint as ckpt
+from .engines import ENGINES, Engine, check_engine, default_engine, engine_module  # noqa: F401
 
 # XLA's CPU backend hands some reductions to YNNPACK, whose per-call set-up outweighs the work of
 # the small reductions in a simulation step
@@ -85,15 +85,15 @@ class Simulator:
 
 
 def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
-              check, init_config=None) -> Simulator:  # fmt: skip
+              check, init_config=None, only=None, why=None) -> Simulator:  # fmt: skip
     """The :class:`Simulator` of ``engine`` (None: :func:`default_engine`) for the simulator
-    package ``jaxgran.sim.<name>``, whose modules ``jax_engine`` and ``numba_engine`` each
-    provide ``chunked(config)`` (numba is imported only when asked for); ``init(p, config,
-    key)`` and ``fresh(s, config)`` of one replica, ``check(s, points, config, done, start)``
-    of a batch. ``init_config``: the config ``init`` and ``fresh`` are given (default
+    package ``jaxgran.sim.<name>``, whose engines are :class:`~.engines.Engine` modules
+    (``only``: those able to run ``config``, None: all, ``why`` saying so); ``init(p,
+    config, key)`` and ``fresh(s, config)`` of one replica, ``check(s, points, config, done,
+    start)`` of a batch. ``init_config``: the config ``init`` and ``fresh`` are given (default
     ``config``), one that leaves out the fields they do not read, so that runs whose configs
     differ only there share their compiled programs."""
-    module = engine_module(name, engine)
+    module = engine_module(name, engine, only, why=why)
     shared = config if init_config is None else init_config
     return Simulator(
         name=name,
@@ -104,12 +104,6 @@ def simulator(name, config, engine, *, init, fresh, collisions, ticks_per_tau,
         ticks_per_tau=ticks_per_tau,
         check=lambda s, q, done, start: check(s, q, config, done, start),
     )
-
-
-def engine_module(name, engine):
-    """The module ``jaxgran.sim.<name>.<engine>_engine`` (None: :func:`default_engine`),
-    imported on first use (numba only when asked for)."""
-    return importlib.import_module(f"{__package__}.{name}.{check_engine(engine)}_engine")
 
 
 @functools.lru_cache(maxsize=32)
@@ -347,23 +341,6 @@ def results(state, points, n_points, measure, timing: Timing, engine, extra=None
                  collisions_per_s=timing.collisions_per_s)  # fmt: skip
         out.append(r)
     return out
-
-
-ENGINES = ("numba", "jax")
-
-
-def default_engine():
-    """The engine a run gets unless it names one: the compiled loop on a CPU, JAX's lockstep
-    loop on an accelerator (where the numba loops cannot run)."""
-    return "numba" if jax.default_backend() == "cpu" else "jax"
-
-
-def check_engine(engine):
-    """``engine`` or, if None, :func:`default_engine`; ``ValueError`` if unknown."""
-    engine = default_engine() if engine is None else engine
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be 'numba' or 'jax', got {engine!r}")
-    return engine
 
 
 def batch_points(p, replicas, collision_times, equilibration):

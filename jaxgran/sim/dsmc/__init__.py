@@ -44,7 +44,8 @@ import numpy as np
 
 from ...params import Params
 from .. import driver
-from ..driver import Simulator, check_engine, results
+from ..driver import Simulator, results
+from ..engines import check_engine, engine_module, traced
 from ..observables import common_observables
 from .jax_engine import step
 from .state import (
@@ -64,11 +65,13 @@ __all__ = ["Config", "Model", "State", "advance", "init", "make_config", "measur
            "run", "step"]  # fmt: skip
 
 
-def advance(s: State, config: Config, n_steps, engine="jax") -> State:
+def advance(s: State, config: Config, n_steps, engine=None) -> State:
     """``n_steps`` steps of states with any leading batch axes (replicas, parameter points).
     ``engine="jax"``: traceable (:func:`jaxgran.sim.dsmc.jax_engine.advance`); ``"numba"``:
-    concrete states only, returns a new state (:mod:`.numba_engine`)."""
-    return driver.engine_module("dsmc", engine).advance(s, config, n_steps)
+    concrete states only, returns a new state (:mod:`.numba_engine`); None: the default of
+    :func:`~jaxgran.sim.engines.default_engine` (jax for a traced state)."""
+    module = engine_module("dsmc", engine, traced=traced(s))
+    return module.advance(s, config, n_steps)
 
 
 def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:

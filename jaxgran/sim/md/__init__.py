@@ -65,7 +65,8 @@ import numpy as np
 from ... import gas
 from ...params import Params
 from .. import driver
-from ..driver import Simulator, check_engine, results
+from ..driver import Simulator, results
+from ..engines import check_engine, engine_module, traced
 from ..observables import common_observables, green_kubo, kurtosis, standard_error
 from .jax_engine import step
 from .state import (
@@ -100,11 +101,23 @@ def total_solid_fraction(phi, size_ratio, config: Config):
     return phi * (N + N0 * size_ratio**2) / N
 
 
-def advance(s: State, config: Config, n_samples, engine="jax") -> State:
+def advance(s: State, config: Config, n_samples, engine=None) -> State:
     """Run ``n_samples`` sampling intervals of states with any leading batch axes, then
     synchronise the clocks: ``engine="jax"`` traceable (:func:`.jax_engine.advance`),
-    ``"numba"`` concrete states only (:func:`.numba_engine.advance`); the same events."""
-    return driver.engine_module("md", engine).advance(s, config, n_samples)
+    ``"numba"`` concrete states only (:func:`.numba_engine.advance`), the same events; None:
+    the default of :func:`~jaxgran.sim.engines.default_engine` (jax for a traced state, numba
+    between walls)."""
+    module = engine_module("md", engine, _engines_for(config.walls), traced(s), _WALLS)
+    return module.advance(s, config, n_samples)
+
+
+def _engines_for(walls: bool):
+    """The engines able to run a box with ``walls`` in y (None: every one); only numba runs
+    them (:func:`.jax_engine.periodic_only`)."""
+    return ("numba",) if walls else None
+
+
+_WALLS = "a box between walls (the JAX engine runs the periodic box only)"
 
 
 def _collisions(s: State) -> int:
@@ -124,6 +137,8 @@ def simulator(config: Config, engine=None) -> Simulator:
         collisions=_collisions,
         check=check_state,
         ticks_per_tau=config.samples_per_collision,
+        only=_engines_for(config.walls),
+        why=_WALLS,
     )
 
 
@@ -305,13 +320,7 @@ def run(
     of such a run resumes with the same ``gravity`` and ``height`` only.
     The results then hold ``gravity`` and ``wall_hits``; p* (from the virial of the pair
     collisions alone) is not a pressure there."""
-    if gravity is not None and engine is None:
-        engine = "numba"
-    engine = check_engine(engine)
-    if gravity is not None and engine != "numba":
-        raise ValueError(
-            f"gravity needs engine='numba' (the JAX engine is periodic), got {engine!r}"
-        )
+    engine = check_engine(engine, _engines_for(gravity is not None), why="gravity")
 
     def configure(points, **lag):
         config = make_config(points, particles=particles, tracers=tracers, occupancy=occupancy,
