@@ -486,3 +486,25 @@ def test_one_engine_registry_and_one_default_rule(monkeypatch):
     assert args.engine == "other"
     with pytest.raises(ValueError, match="engine must be 'numba', 'jax' or 'other'"):
         engines.check_engine("cuda")
+
+
+def test_numba_views_are_the_state_fields():
+    """The numba engines' replica views are generated from the states' dataclasses: every
+    leaf of a DSMC state (the model's as Constants), an MD state's particles and events; two
+    leaves of one name are refused."""
+    from jaxgran.sim import numba_views
+    from jaxgran.sim.dsmc import numba_engine
+    from jaxgran.sim.md import numba_engine as md_engine
+    from jaxgran.sim.md import state as md_state
+
+    p = jg.Params(alpha=0.8, phi=jg.solid_fraction(0.1))
+    cfg = dsmc.make_config(p, particles=50, tracers=2, max_lag=5)
+    s = dsmc.init(p, cfg, jax.random.PRNGKey(0))
+    viewed = {id(numba_views.field(s, path)) for path in numba_engine.VIEWS.values()}
+    model = {id(getattr(s.model, f)) for f in numba_engine.Constants._fields}
+    assert viewed | model == {id(x) for x in jax.tree_util.tree_leaves(s)}
+    expected = [f.name for f in dataclasses.fields(md_state.Particles)]
+    expected += ["ev_" + f.name for f in dataclasses.fields(md_state.Events)]
+    assert list(md_engine.VIEWS) == expected
+    with pytest.raises(ValueError, match="particles.cell and model.cell are both cell"):
+        numba_views.leaves(md_state.State)

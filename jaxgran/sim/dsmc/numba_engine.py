@@ -13,6 +13,7 @@ thread may run it, and a resumed run draws what the uninterrupted one drew).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections import namedtuple
@@ -23,9 +24,10 @@ import numba
 import numpy as np
 
 from ...collisions import impulse
+from .. import numba_views
 from ..driver import flatten_batch, unflatten_batch
 from ..observables import kurtosis
-from .state import BINS, C2_MAX, Config, State
+from .state import BINS, C2_MAX, Config, Model, State
 
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 _impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
@@ -130,7 +132,7 @@ def _snapshot(s, N):
             s2[2] += v2
             s2[3] += v2 * v2
             top[1] = max(top[1], v2)
-    s.bound[:] = top
+    s.speed2_bound[:] = top
     s.moments[:] = s2
     N0 = P - N
     mean_g, mean_t = s2[0] / N, s2[2] / N0
@@ -145,16 +147,18 @@ def _snapshot(s, N):
 
 
 @_jit
-def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
-    """``n_steps`` steps of one replica ``s`` (a :data:`Replica` of views into the batch)."""
-    alpha, alpha0, M, M0, delta, delta0, dt, rate_gg, rate_tg, mass_ratio = mdl
+def _replica(s, m, N, Kg, Kt, kick, spc, matches, e, n_steps):
+    """``n_steps`` steps of one replica ``s`` (a :data:`Replica` of views into the batch) of
+    the model ``m`` (a :data:`Constants` of scalars)."""
+    alpha, alpha0, M, M0, delta, delta0 = m.alpha, m.alpha0, m.M, m.M0, m.delta, m.delta0
+    dt, rate_gg, rate_tg, mass_ratio = m.dt, m.rate_gg, m.rate_tg, m.mass_ratio
     vel, N0 = s.vel, s.rt.shape[0]
     seed = _mix((np.uint64(s.key[0]) << _S32) | np.uint64(s.key[1]))
     acc = np.zeros(6)
     for _ in range(n_steps):
         base = _word(seed, s.step[0])  # this step's stream
-        w = 2.0 * math.sqrt(s.bound[0]) + 2.0 * delta
-        w0 = math.sqrt(s.bound[1]) + math.sqrt(s.bound[0]) + 2.0 * delta0
+        w = 2.0 * math.sqrt(s.speed2_bound[0]) + 2.0 * delta
+        w0 = math.sqrt(s.speed2_bound[1]) + math.sqrt(s.speed2_bound[0]) + 2.0 * delta0
         e_gg, e_tg = rate_gg * w + s.carry[0], rate_tg * w0 + s.carry[1]
         n_gg, n_tg = math.floor(e_gg), math.floor(e_tg)
         s.carry[0], s.carry[1] = e_gg - n_gg, e_tg - n_tg
@@ -178,21 +182,23 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
                 out = _candidate(vel, a, b, r, w0, alpha0, delta0, M, M0 if kick else 0.0, N, acc)
                 hits_tg += out & 1
                 bad += out >> 1
-        s.bound[0], s.bound[1] = max(s.bound[0], acc[4]), max(s.bound[1], acc[5])
+        s.speed2_bound[0] = max(s.speed2_bound[0], acc[4])
+        s.speed2_bound[1] = max(s.speed2_bound[1], acc[5])
         for q in range(4):
             s.moments[q] += acc[q]
         k = s.step[0] + 1
         s.step[0] = k
         s.time[0] += dt
-        s.gg[0] += hits_gg
-        s.tg[0] += hits_tg
-        s.bad[0] += bad
+        s.collisions_gg[0] += hits_gg
+        s.collisions_tg[0] += hits_tg
+        s.violations[0] += bad
         for i in range(N0):  # free flight with the new velocities
             s.rt[i, 0] += vel[N + i, 0] * dt
             s.rt[i, 1] += vel[N + i, 1] * dt
         if k % spc == 0:
             _snapshot(s, N)
-        _record_msd(k, s.rt, s.origin_r, s.origin_step, s.msd_sum, s.msd_count, matches, e)
+        _record_msd(k, s.rt, s.msd_origin_r, s.msd_origin_step, s.msd_sum, s.msd_count, matches,
+                    e)  # fmt: skip
         v2, v4, v2t = s.moments[0] / N, s.moments[1] / N, s.moments[2] / N0
         T, T0 = 0.5 * v2, 0.5 * mass_ratio * v2t
         s.samples[0] += 1.0
@@ -203,35 +209,20 @@ def _replica(s, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
         s.v04[0] += s.moments[3] / N0
 
 
-FIELDS = {  # Replica field: the State leaf it views
-    "vel": ("particles", "vel"), "rt": ("particles", "rt"),
-    "bound": ("particles", "speed2_bound"), "moments": ("particles", "moments"),
-    "carry": ("carry",), "key": ("key",), "step": ("step",), "time": ("time",),
-    "gg": ("tally", "collisions_gg"), "tg": ("tally", "collisions_tg"),
-    "bad": ("tally", "violations"),
-    "origin_r": ("msd", "origin_r"), "origin_step": ("msd", "origin_step"),
-    "msd_sum": ("msd", "sum"), "msd_count": ("msd", "count"),
-    "samples": ("sums", "samples"), "T": ("sums", "T"), "T0": ("sums", "T0"),
-    "Tmix": ("sums", "Tmix"), "a2": ("sums", "a2"), "v04": ("sums", "v04"),
-    "snapshots": ("distributions", "snapshots"), "a2_tracer": ("distributions", "a2_tracer"),
-    "histogram": ("distributions", "histogram"),
-}  # fmt: skip
-Replica = namedtuple("Replica", list(FIELDS))
-_MODEL = ("alpha", "alpha0", "M", "M0", "delta", "delta0", "dt", "rate_gg", "rate_tg",
-          "mass_ratio")  # fmt: skip
+VIEWS = numba_views.leaves(State, [f.name for f in dataclasses.fields(State) if f.name != "model"],
+                           {"msd": "msd_"})  # fmt: skip
+"""{Replica field: the path of the State leaf it views}: every leaf but the model's (which
+:data:`Constants` holds)."""
+Replica = namedtuple("Replica", list(VIEWS))
+Constants = namedtuple("Constants", [f.name for f in dataclasses.fields(Model)])
+_row, _constants = numba_views.row(Replica), numba_views.row(Constants)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _replicas(batch, mdl, N, Kg, Kt, kick, spc, matches, e, n_steps):
     """:func:`_replica` for every replica of ``batch`` (leading axis), in parallel threads."""
     for r in numba.prange(batch.vel.shape[0]):
-        b = batch
-        s = Replica(b.vel[r], b.rt[r], b.bound[r], b.moments[r], b.carry[r], b.key[r], b.step[r],
-                    b.time[r], b.gg[r], b.tg[r], b.bad[r], b.origin_r[r], b.origin_step[r],
-                    b.msd_sum[r], b.msd_count[r], b.samples[r], b.T[r], b.T0[r], b.Tmix[r],
-                    b.a2[r], b.v04[r], b.snapshots[r], b.a2_tracer[r],
-                    b.histogram[r])  # fmt: skip
-        _replica(s, mdl[r], N, Kg, Kt, kick, spc, matches, e, n_steps)
+        _replica(_row(batch, r), _constants(mdl, r), N, Kg, Kt, kick, spc, matches, e, n_steps)
 
 
 def run_in_place(s: State, config: Config, n_steps: int):
@@ -239,13 +230,13 @@ def run_in_place(s: State, config: Config, n_steps: int):
     ``n_steps`` steps in place."""
     R = s.step.shape[0]
     views = {}
-    for name, path in FIELDS.items():
-        x = s
-        for part in path:
-            x = getattr(x, part)
+    for name, path in VIEWS.items():
+        x = numba_views.field(s, path)
         views[name] = x.reshape(R, -1) if x.ndim == 1 else x  # scalars: (R, 1) views
-    mdl = np.stack([np.broadcast_to(getattr(s.model, f), (R,)) for f in _MODEL], axis=1)
-    _replicas(Replica(**views), np.ascontiguousarray(mdl, np.float64), config.particles,
+    # writable float64 copies, whatever the state's arrays: one compiled signature
+    mdl = {f: np.array(np.broadcast_to(getattr(s.model, f), (R,)), np.float64)
+           for f in Constants._fields}  # fmt: skip
+    _replicas(Replica(**views), Constants(**mdl), config.particles,
               config.width_gg, config.width_tg, config.kick, config.steps_per_collision,
               config.matches, config.origin_every, int(n_steps))  # fmt: skip
 

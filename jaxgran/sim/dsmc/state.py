@@ -231,7 +231,7 @@ def init(p: Params, config: Config, key) -> State:
             key=key,
             step=zero_i,
             time=jnp.zeros(()),
-            tally=Tally(zero_i, zero_i, zero_i),
+            tally=Tally(**{f.name: zero_i for f in dataclasses.fields(Tally)}),
             msd=None,
             sums=None,
             distributions=None,
@@ -249,7 +249,7 @@ def fresh(s: State, config: Config) -> State:
         tally=jax.tree_util.tree_map(jnp.zeros_like, s.tally),
         msd=MSD.empty(config, config.tracers),
         sums=Sums.zero(),
-        distributions=Distributions(zero, zero, jnp.zeros((2, BINS))),
+        distributions=Distributions(snapshots=zero, a2_tracer=zero, histogram=jnp.zeros((2, BINS))),
     )
 
 

@@ -56,10 +56,11 @@ import numba
 import numpy as np
 
 from ...collisions import impulse
+from .. import numba_views
 from ..driver import flatten_batch, unflatten_batch
 from . import geometry
 from .kernels import neighbours, record
-from .state import Config, State, cloud_centres
+from .state import Config, Health, State, Tally, cloud_centres
 
 # No reference counting (``_nrt=False``; these functions allocate nothing): numba increfs and
 # decrefs each array it takes out of a state tuple with an out-of-line call, in pairs that its
@@ -77,24 +78,27 @@ _fall_speed = _inline(geometry.fall_speed)
 _rise_time = _inline(geometry.rise_time_scalar)
 _fall_time = _inline(geometry.fall_time_scalar)
 WALL = 3  # the kind of event of a wall of the box (.kernels.WALL)
-# the columns of ``tally``: the Tally fields of _TALLY (a collision of pair kind k counts in
-# column k), then the Health fields of _HEALTH
-_TALLY = ("collisions_gg", "collisions_tg", "collisions_tt", "crossings", "stale", "walls")
-_HEALTH = ("overflow", "stalls")
-CROSSINGS, STALE, WALLS, OVERFLOWS, STALLS = map((_TALLY + _HEALTH).index, ("crossings", "stale",
-                                                 "walls", "overflow", "stalls"))  # fmt: skip
+# one replica's counts (``tally``): the Tally fields that count (a collision of pair kind k
+# counts in column k), then the Health fields; and its floats (``scalars``): the virial, the
+# clock, and the running Σv², Σv⁴ (gas) and Σv² (tracers) of _moments
+_SCALARS = ("virial", "clock", "sum_v2", "sum_v4", "sum_v2_tracers")
+VIRIAL, CLOCK, SUM_V2, SUM_V4, SUM_V2_TRACERS = range(len(_SCALARS))
+_TALLY = tuple(f for f in numba_views.leaves(Tally) if f not in _SCALARS)
+_HEALTH = tuple(numba_views.leaves(Health))
+assert _TALLY[:3] == ("collisions_gg", "collisions_tg", "collisions_tt")  # pair kinds 0, 1, 2
+_COLUMN = {f: i for i, f in enumerate(_TALLY + _HEALTH)}
+CROSSINGS, STALE, WALLS = _COLUMN["crossings"], _COLUMN["stale"], _COLUMN["walls"]
+OVERFLOWS, STALLS = _COLUMN["overflow"], _COLUMN["stalls"]
 DONE, EVENT, OVERFLOW = 0, 1, 2
 UNKNOWN = -2  # col_partner of a particle whose earliest collision is not known
 ALL = np.arange(9)  # the 3 × 3 cells around a cell, in the order of neighbours()
 NEW = np.array([[0, 3, 6], [2, 5, 8], [0, 1, 2], [6, 7, 8]])  # entered by a move -x, +x, -y, +y
 
-# one replica's arrays (views of the batch) and its constants
-Replica = namedtuple(
-    "Replica",
-    "slots members used cell slot image count ev_time ev_kind ev_partner ev_count block_min "
-    "block_arg tree_t tree_b col_time col_partner col_count tally "
-    "scalars",  # virial, clock, Σv² and Σv⁴ (gas), Σv² (tracers)
-)
+# one replica's arrays: views of the batch's particles and events (VIEWS), and the loop's own
+VIEWS = numba_views.leaves(State, ("particles", "events"), {"events": "ev_"})
+_OWN = ("used", "tree_t", "tree_b", "col_time", "col_partner", "col_count", "tally", "scalars")
+Replica = namedtuple("Replica", [*VIEWS, *_OWN])
+_row = numba_views.row(Replica)
 # G, L, a: the cells, side and cell side along x; Gy, H, ay along y (= G, L, a in the
 # periodic box); walls: Config.walls (then the y separation is not imaged); grav: Model.gravity
 Geometry = namedtuple("Geometry", "N G L a Gy H ay nbr contact alphas deltas mass_ratio walls grav")
@@ -161,7 +165,7 @@ def _settle(s, g, k, t, c, x, y, vx, vy, best, partner, found):
         kind, t_min = WALL, ww
     s.ev_time[k], s.ev_kind[k] = t_min, kind
     s.ev_partner[k] = partner if kind == 0 else -1
-    s.ev_count[k] = s.col_count[k]
+    s.ev_partner_count[k] = s.col_count[k]
 
 
 @_inline
@@ -243,13 +247,13 @@ def _build_tree(s):
 @_jit
 def _blocks(s):
     """The block minima of the state (first minimum of each block)."""
-    B = s.ev_time.shape[0] // s.block_min.shape[0]
-    for b in range(s.block_min.shape[0]):
+    B = s.ev_time.shape[0] // s.ev_block_min.shape[0]
+    for b in range(s.ev_block_min.shape[0]):
         arg = b * B
         for q in range(b * B + 1, (b + 1) * B):
             if s.ev_time[q] < s.ev_time[arg]:
                 arg = q
-        s.block_min[b], s.block_arg[b] = s.ev_time[arg], arg
+        s.ev_block_min[b], s.ev_block_arg[b] = s.ev_time[arg], arg
 
 
 @_inline
@@ -257,10 +261,10 @@ def _moments(s, g, k, new, old):
     """Particle ``k``'s v² goes from ``old`` to ``new``: the running Σv², Σv⁴ (gas) and Σv²
     (tracers) follow, so that a sample does not sum over every particle."""
     if k < g.N:
-        s.scalars[2] += new - old
-        s.scalars[3] += new * new - old * old
+        s.scalars[SUM_V2] += new - old
+        s.scalars[SUM_V4] += new * new - old * old
     else:
-        s.scalars[4] += new - old
+        s.scalars[SUM_V2_TRACERS] += new - old
 
 
 @_inline
@@ -282,7 +286,7 @@ def _collide(s, g, i, j, t):
     M, M0 = mj / (mi + mj), mi / (mi + mj)
     jn = _impulse(sx * (vxi - vxj) + sy * (vyi - vyj), g.alphas[kind], g.deltas[kind])
     wxi, wyi = vxi - M * jn * sx, vyi - M * jn * sy
-    s.scalars[0] += mi * (dx * (vxi - wxi) + dy * (vyi - wyi))  # virial r_ij·Δp_i
+    s.scalars[VIRIAL] += mi * (dx * (vxi - wxi) + dy * (vyi - wyi))  # r_ij·Δp_i
     slots[ci, si, 0], slots[ci, si, 1], slots[ci, si, 4] = xi, yi, max(t, ti)
     slots[ci, si, 2], slots[ci, si, 3] = wxi, wyi
     slots[cj, sj, 0], slots[cj, sj, 1], slots[cj, sj, 4] = xj, yj, max(t, tj)
@@ -350,7 +354,7 @@ def _event(s, g, t_stop):
     t, i = s.tree_t[1], s.tree_b[1]
     if not t < t_stop:
         return DONE
-    s.scalars[1] = t  # clock
+    s.scalars[CLOCK] = t
     if s.ev_kind[i] == WALL:
         _bounce(s, g, i, t)
         _predict(s, g, i, t, ALL)
@@ -368,7 +372,7 @@ def _event(s, g, t_stop):
         _climb(s, i)
         return EVENT
     j = max(s.ev_partner[i], 0)
-    if s.count[j] == s.ev_count[i]:
+    if s.count[j] == s.ev_partner_count[i]:
         _collide(s, g, i, j, t)
         if s.cell[i] == s.cell[j]:
             _predict_pair(s, g, i, j, t)
@@ -394,22 +398,22 @@ def _record(s, g, t, rt, means):
             _, x, y, vx, vy = _motion(s, g, p, t)
             rt[p - N, 0], rt[p - N, 1] = x + g.L * s.image[p, 0], y
             rt[p - N, 2], rt[p - N, 3] = vx, vy
-        means[0], means[1], means[2] = s.scalars[2] / N, s.scalars[3] / N, s.scalars[4] / N0
-        return
-    for p in range(N, N + N0):
-        c, sp = s.cell[p], min(s.slot[p], C - 1)
-        for d in range(2):
-            r = _drift(slots[c, sp, d], slots[c, sp, 2 + d], t - slots[c, sp, 4])
-            rt[p - N, d] = r + g.L * s.image[p, d]
-            rt[p - N, 2 + d] = slots[c, sp, 2 + d]
-    means[0], means[1], means[2] = s.scalars[2] / N, s.scalars[3] / N, s.scalars[4] / N0
+    else:
+        for p in range(N, N + N0):
+            c, sp = s.cell[p], min(s.slot[p], C - 1)
+            for d in range(2):
+                r = _drift(slots[c, sp, d], slots[c, sp, 2 + d], t - slots[c, sp, 4])
+                rt[p - N, d] = r + g.L * s.image[p, d]
+                rt[p - N, 2 + d] = slots[c, sp, 2 + d]
+    sums = s.scalars
+    means[0], means[1], means[2] = sums[SUM_V2] / N, sums[SUM_V4] / N, sums[SUM_V2_TRACERS] / N0
 
 
 @_jit
 def _sums(s, g, t):
     """The running sums of :func:`_moments`, summed afresh (at time t)."""
     C, slots = s.members.shape[1], s.slots
-    s.scalars[2] = s.scalars[3] = s.scalars[4] = 0.0
+    s.scalars[SUM_V2] = s.scalars[SUM_V4] = s.scalars[SUM_V2_TRACERS] = 0.0
     for p in range(s.cell.shape[0]):
         c, sp = s.cell[p], min(s.slot[p], C - 1)
         vy = slots[c, sp, 3]
@@ -458,7 +462,7 @@ def _column(s, g, t, out):
     and the running sums of :func:`_moments` afresh (speeds change in flight), in one pass
     over the occupied slots in memory order."""
     slots, bins, grav = s.slots, out.shape[1], g.grav
-    s.scalars[2] = s.scalars[3] = s.scalars[4] = 0.0
+    s.scalars[SUM_V2] = s.scalars[SUM_V4] = s.scalars[SUM_V2_TRACERS] = 0.0
     for c in range(slots.shape[0]):
         for m in range(s.used[c]):
             p = s.members[c, m]
@@ -499,9 +503,9 @@ def _sync(s, g, t):
             slots[c, m, 4] = 0.0
     for k in range(s.ev_time.shape[0]):
         s.ev_time[k] -= t
-    for b in range(s.block_min.shape[0]):
-        s.block_min[b] -= t
-    s.scalars[1] -= t
+    for b in range(s.ev_block_min.shape[0]):
+        s.ev_block_min[b] -= t
+    s.scalars[CLOCK] -= t
 
 
 @_jit
@@ -518,9 +522,9 @@ def _replica(s, g, dt_sample, max_events, rt, means, cloud, column, origins, cen
         collides = s.ev_kind[k] == 0
         s.col_time[k] = s.ev_time[k] if collides else np.inf
         s.col_partner[k] = s.ev_partner[k] if collides else UNKNOWN
-        s.col_count[k] = s.ev_count[k]
+        s.col_count[k] = s.ev_partner_count[k]
     _build_tree(s)
-    _sums(s, g, s.scalars[1])
+    _sums(s, g, s.scalars[CLOCK])
     for k in range(rt.shape[0]):
         t_stop = (k + 1) * dt_sample
         for _ in range(max_events):
@@ -547,34 +551,10 @@ def _replicas(a, N, G, box, cell, Gy, height, cell_y, nbr, contact, alphas, delt
     """:func:`_replica` for each replica of the batch ``a`` (a :class:`Replica` of arrays with a
     leading replica axis), in parallel threads."""
     for r in numba.prange(a.slots.shape[0]):
-        s = Replica(a.slots[r], a.members[r], a.used[r], a.cell[r], a.slot[r], a.image[r],
-                    a.count[r], a.ev_time[r], a.ev_kind[r], a.ev_partner[r], a.ev_count[r],
-                    a.block_min[r], a.block_arg[r], a.tree_t[r], a.tree_b[r], a.col_time[r],
-                    a.col_partner[r], a.col_count[r], a.tally[r], a.scalars[r])  # fmt: skip
-        g = Geometry(
-            N,
-            G,
-            box[r],
-            cell[r],
-            Gy,
-            height[r],
-            cell_y[r],
-            nbr,
-            contact[r],
-            alphas[r],
-            deltas[r],
-            mass_ratio[r],
-            walls,
-            gravity[r],
-        )
-        _replica(s, g, dt_sample[r], max_events, rt[r], means[r], cloud[r], column[r],
+        g = Geometry(N, G, box[r], cell[r], Gy, height[r], cell_y[r], nbr, contact[r], alphas[r],
+                     deltas[r], mass_ratio[r], walls, gravity[r])  # fmt: skip
+        _replica(_row(a, r), g, dt_sample[r], max_events, rt[r], means[r], cloud[r], column[r],
                  origins[r], centres, width)  # fmt: skip
-
-
-_PARTICLES = ("slots", "members", "cell", "slot", "image", "count")
-_EVENTS = {"ev_time": "time", "ev_kind": "kind", "ev_partner": "partner",
-           "ev_count": "partner_count", "block_min": "block_min",
-           "block_arg": "block_arg"}  # Replica field: Events field  # fmt: skip
 
 
 def _run(s, config, n_samples):
@@ -589,10 +569,10 @@ def _run(s, config, n_samples):
     tree = 2 ** int(np.ceil(np.log2(s.events.time.shape[1])))
     counts = [getattr(s.tally, f) for f in _TALLY] + [getattr(s.health, f) for f in _HEALTH]
     tally = np.stack(counts, axis=-1).astype(np.int64)
-    scalars = np.stack([s.tally.virial, s.clock] + [np.zeros_like(s.clock)] * 3, axis=-1)
+    state = {"virial": s.tally.virial, "clock": s.clock}
+    scalars = np.stack([state.get(f, np.zeros_like(s.clock)) for f in _SCALARS], axis=-1)
     work = Replica(
-        **{f: getattr(s.particles, f) for f in _PARTICLES},
-        **{f: getattr(s.events, g) for f, g in _EVENTS.items()},
+        **{f: numba_views.field(s, path) for f, path in VIEWS.items()},
         used=np.zeros(s.particles.members.shape[:2], np.int64),
         tree_t=np.empty((R, 2 * tree), dtype),
         tree_b=np.zeros((R, 2 * tree), np.int64),
@@ -629,9 +609,10 @@ def advance(s: State, config: Config, n_samples: int, out=None, host=False) -> S
     jax.tree_util.tree_map(np.copyto, work, heavy)
     flat = dataclasses.replace(flat, particles=work[0], events=work[1])
     counts, scalars, rt, means, cloud, column = _run(flat, config, n_samples)
-    tally = dataclasses.replace(flat.tally, **{f: counts[f] for f in _TALLY}, virial=scalars[:, 0])
+    tally = dataclasses.replace(flat.tally, **{f: counts[f] for f in _TALLY},
+                                virial=scalars[:, VIRIAL])  # fmt: skip
     health = dataclasses.replace(flat.health, **{f: counts[f] for f in _HEALTH})
-    light = dataclasses.replace(flat, tally=tally, health=health, clock=scalars[:, 1])
+    light = dataclasses.replace(flat, tally=tally, health=health, clock=scalars[:, CLOCK])
     light = _records(dataclasses.replace(light, particles=None, events=None), rt, means, cloud,
                      column, config)  # fmt: skip
     keep = (lambda x: x) if host else jnp.asarray

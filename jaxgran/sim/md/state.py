@@ -477,11 +477,13 @@ def _build(m: Model, config: Config, r, v) -> State:
     ev_time = jnp.full(config.blocks * config.block, jnp.inf, r.dtype).at[:P].set(t)
     blocks = ev_time.reshape(config.blocks, config.block)
     arg = jnp.argmin(blocks, axis=1) + config.block * jnp.arange(config.blocks)
-    events = Events(ev_time, kind, partner, pcount, blocks.min(axis=1), arg.astype(jnp.int32))
+    events = Events(time=ev_time, kind=kind, partner=partner, partner_count=pcount,
+                    block_min=blocks.min(axis=1), block_arg=arg.astype(jnp.int32))  # fmt: skip
     z = jnp.zeros((), jnp.int32)
     health = Health(overflow=jnp.sum(rank >= C, dtype=jnp.int32), stalls=z)
-    s = State(m, particles, events, jnp.zeros((), r.dtype), None, None, None, health, None, None,
-              None, None)  # fmt: skip
+    unset = dict.fromkeys((f.name for f in dataclasses.fields(State)), None)  # fresh sets them
+    s = State(**{**unset, "model": m, "particles": particles, "events": events,
+                 "clock": jnp.zeros((), r.dtype), "health": health})  # fmt: skip
     return fresh(s, config)
 
 
@@ -509,7 +511,7 @@ def fresh(s: State, config: Config) -> State:
         s,
         time=zero,
         tick=z,
-        tally=Tally(z, z, z, z, z, z, zero),
+        tally=Tally(**{**{f.name: z for f in dataclasses.fields(Tally)}, "virial": zero}),
         msd=MSD.empty(config, config.tracers, dtype),
         vacf=VACF.empty(config, config.tracers, dtype),
         sums=Sums.zero(dtype),
@@ -603,7 +605,7 @@ def check_state(s: State, points: Params, config: Config, done, start):
     expect(s.tick == ticks, f"{ticks} samples are done since the restart, not {s.tick.ravel()[0]}")
     expect(np.isclose(s.time, ticks * s.model.dt_sample, rtol=1e-9), "the observed time is wrong")
     t = s.tally
-    for f in ("collisions_gg", "collisions_tg", "collisions_tt", "crossings", "stale", "walls"):
+    for f in (f.name for f in dataclasses.fields(Tally) if f.name != "virial"):
         expect(getattr(t, f) >= 0, f"the tally of {f} is negative")
     expect(np.isfinite(t.virial), "the virial is not finite")
     expect((s.health.overflow == 0) & (s.health.stalls == 0),
