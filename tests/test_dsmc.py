@@ -462,3 +462,49 @@ def test_default_engine_is_numba_on_a_cpu_and_jax_on_an_accelerator(monkeypatch)
     assert driver.check_engine(None) == "jax" and driver.check_engine("numba") == "numba"
     with pytest.raises(ValueError, match="engine must be 'numba' or 'jax'"):
         driver.check_engine("cuda")
+
+
+def test_one_engine_registry_and_one_default_rule(monkeypatch):
+    """Every call without an engine gets the one rule's (a traced state: jax; a run between
+    walls: numba, the one engine that runs them), and the CLI offers what the registry
+    holds."""
+    from jaxgran import cli
+    from jaxgran.sim import engines
+
+    for name in ("dsmc", "md"):  # every engine of every simulator provides the contract
+        assert all(isinstance(e.load(name), engines.Engine) for e in engines.ENGINES.values())
+    assert engines.default_engine(traced=True) == "jax"
+    with pytest.raises(ValueError, match="a traced state needs engine='jax', got 'numba'"):
+        engines.check_engine("numba", traced=True)
+    with pytest.raises(ValueError, match="gravity needs engine='numba', got 'jax'"):
+        engines.check_engine("jax", ("numba",), why="gravity")
+    monkeypatch.setattr(engines.jax, "default_backend", lambda: "gpu")
+    assert engines.default_engine() == "jax" and engines.default_engine(("numba",)) == "numba"
+    other = dataclasses.replace(engines.ENGINES["jax"], name="other")
+    monkeypatch.setitem(engines.ENGINES, "other", other)
+    args = cli.build_parser().parse_args(["dsmc", "--alpha", "0.8", "--engine", "other"])
+    assert args.engine == "other"
+    with pytest.raises(ValueError, match="engine must be 'numba', 'jax' or 'other'"):
+        engines.check_engine("cuda")
+
+
+def test_numba_views_are_the_state_fields():
+    """The numba engines' replica views are generated from the states' dataclasses: every
+    leaf of a DSMC state (the model's as Constants), an MD state's particles and events; two
+    leaves of one name are refused."""
+    from jaxgran.sim import numba_views
+    from jaxgran.sim.dsmc import numba_engine
+    from jaxgran.sim.md import numba_engine as md_engine
+    from jaxgran.sim.md import state as md_state
+
+    p = jg.Params(alpha=0.8, phi=jg.solid_fraction(0.1))
+    cfg = dsmc.make_config(p, particles=50, tracers=2, max_lag=5)
+    s = dsmc.init(p, cfg, jax.random.PRNGKey(0))
+    viewed = {id(numba_views.field(s, path)) for path in numba_engine.VIEWS.values()}
+    model = {id(getattr(s.model, f)) for f in numba_engine.Constants._fields}
+    assert viewed | model == {id(x) for x in jax.tree_util.tree_leaves(s)}
+    expected = [f.name for f in dataclasses.fields(md_state.Particles)]
+    expected += ["ev_" + f.name for f in dataclasses.fields(md_state.Events)]
+    assert list(md_engine.VIEWS) == expected
+    with pytest.raises(ValueError, match="particles.cell and model.cell are both cell"):
+        numba_views.leaves(md_state.State)
