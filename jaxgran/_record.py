@@ -17,7 +17,8 @@ def entry(symbol: str, doc: str):
 
 
 class Record(Mapping):
-    """Mapping over the non-static fields of a dataclass subclass, in their order."""
+    """Mapping over the non-static fields of a dataclass subclass, in their order; a field
+    left None (a part not computed, e.g. ``sonine.solve(..., transport=False)``) is no key."""
 
     @classmethod
     @functools.cache
@@ -34,10 +35,13 @@ class Record(Mapping):
     def __getitem__(self, key):
         if not isinstance(key, str) or key not in self.descriptions():
             raise KeyError(key)
-        return getattr(self, key)
+        value = getattr(self, key)
+        if value is None:
+            raise KeyError(f"{key} (not computed)")
+        return value
 
     def __iter__(self):
-        return iter(self.descriptions())
+        return (k for k in self.descriptions() if getattr(self, k) is not None)
 
     def __len__(self):
-        return len(self.descriptions())
+        return sum(1 for _ in self)

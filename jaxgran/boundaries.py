@@ -35,17 +35,18 @@ ORDER = 4
 SIZE_RATIOS = np.geomspace(0.1, 10.0, 40)
 MASS_RATIOS = np.geomspace(0.01, 100.0, 40)
 MOVED = 0.1
-"""A boundary "moved" at a given ω where its μ changed by more than this fraction, or where a
-crossing of one theory has none of the other within a factor 1 + MOVED."""
+"""A boundary "moved" at a given ω where a zero's μ changed by more than this fraction from
+the nearest first-Sonine zero, or where the two theories have different numbers of zeros."""
 
 _DATA_DIR = resources.files("jaxgran") / "data"
 DATA = _DATA_DIR / "boundaries.csv"
 """The converged marginal points: label, panel, series, the parameters, and the columns of
 :class:`jaxgran.phase.PhaseDiagram`'s ``marginal`` (``settled`` included)."""
 SHIFT = _DATA_DIR / "boundary_shift.csv"
-"""Per diagram: the share of the (ω, μ) grid whose verdict (sign of Λ) flips, the share of ω
-columns where the boundary moved (:data:`MOVED`), the largest relative μ shift of a paired
-crossing, and the share of converged marginal points that are settled."""
+"""Per diagram: the share of the (ω, μ) grid whose verdict (sign of Λ) flips (where first
+Sonine's relaxation gaps are positive), the share of ω columns where the boundary moved
+(:data:`MOVED`), the largest |μ_K/μ_1 − 1| of a converged zero against the nearest first-Sonine
+one at the same ω, and the share of converged marginal points that are settled."""
 
 CURVES = _DATA_DIR / "curves.csv"
 """fig2/fig3's D_T* and D* at order :data:`ORDER` along α = α0 (every third node of the
@@ -80,24 +81,22 @@ def curves(mixtures, phis, alphas):
     return rows
 
 
-def _crossings(column, mass_ratio):
-    """log μ of the sign changes of Λ along one ω column (linear in log μ)."""
-    y = np.log(mass_ratio)
-    i = np.nonzero(np.sign(column[:-1]) * np.sign(column[1:]) < 0)[0]
-    return y[i] - column[i] * (y[i + 1] - y[i]) / (column[i + 1] - column[i])
+def _zeros_at(marginal, w):
+    """log μ of the refined zeros of Λ on the grid's vertical edges at ω = w (the poles and
+    the artefacts left out)."""
+    m = marginal[(marginal.along == "mass_ratio") & marginal.converged & ~marginal.artefact]
+    return np.log(m.mass_ratio[np.isclose(m.size_ratio, w, rtol=1e-12)].to_numpy())
 
 
-def _moved(first, converged, mass_ratio):
-    """(moved, largest shift) in one ω column: whether a crossing of either theory has no
-    partner of the other within ln(1 + MOVED), and max |μ_K/μ_1 − 1| over paired ones."""
-    a, b = _crossings(first, mass_ratio), _crossings(converged, mass_ratio)
-    if a.size == 0 or b.size == 0:
-        return a.size != b.size, 0.0
-    gap = np.abs(a[:, None] - b[None, :])
-    near = np.log1p(MOVED)
-    moved = bool((gap.min(axis=1) > near).any() or (gap.min(axis=0) > near).any())
-    paired = gap.min(axis=1)[gap.min(axis=1) <= near]
-    return moved, float(np.expm1(paired.max())) if paired.size else 0.0
+def _moved(first, converged):
+    """(moved, largest shift) at one ω from the log μ of first Sonine's and order K's zeros:
+    each converged zero against the nearest first-Sonine one, shift = |μ_K/μ_1 − 1|; moved
+    where a shift exceeds MOVED or the zeros differ in number."""
+    if first.size == 0 or converged.size == 0:
+        return first.size != converged.size, 0.0
+    nearest = first[np.abs(converged[:, None] - first[None, :]).argmin(axis=1)]
+    shift = float(np.max(np.abs(np.expm1(converged - nearest))))
+    return first.size != converged.size or shift > MOVED, shift
 
 
 def compute(diagrams, progress=True):
@@ -111,17 +110,23 @@ def compute(diagrams, progress=True):
         t = time.perf_counter()
         base = check_params(base)
         d = phase_diagram(base, SIZE_RATIOS, MASS_RATIOS, sonine=ORDER)
+        first = phase_diagram(base, SIZE_RATIOS, MASS_RATIOS).marginal
         fixed = {
             f: float(getattr(base, f)) for f in FIELDS if f not in ("size_ratio", "mass_ratio")
         }
         head = dict(label=label, panel=panel, series=series, K=ORDER, **fixed)
         rows += [{**head, **r} for r in d.marginal.to_dict("records")]
-        L, L1 = d.grid["Lambda"].values, d.grid["Lambda_1"].values
-        columns = [_moved(L1[i], L[i], MASS_RATIOS) for i in range(SIZE_RATIOS.size)]
+        g = d.grid
+        L, L1 = g["Lambda"].values, g["Lambda_1"].values
+        # where the first-Sonine theory holds (no negative relaxation gap) and both are finite
+        valid = (np.minimum(g["gap_momentum"].values, g["gap_temperature"].values) >= 0) & (
+            np.isfinite(L) & np.isfinite(L1)
+        )
+        columns = [_moved(_zeros_at(first, w), _zeros_at(d.marginal, w)) for w in SIZE_RATIOS]
         mg = d.marginal[d.marginal.converged & ~d.marginal.artefact]
         shifts.append(dict(
             **head,
-            flipped=float(np.mean(np.sign(L) != np.sign(L1))),
+            flipped=float(np.mean((np.sign(L) != np.sign(L1))[valid])),
             omega_moved=float(np.mean([c[0] for c in columns])),
             max_shift=max(c[1] for c in columns),
             settled=float(mg.settled.mean()) if len(mg) else 1.0,

@@ -124,7 +124,8 @@ def _sonine(p, args):
     )  # fmt: skip
     if not bool(s.converged):
         raise ValueError(f"the converged Sonine theory failed here: {'; '.join(s.flags)}")
-    bad = [k for k in ("DT", "D", "Lambda") if not math.isfinite(values[k])]
+    bad = [k for k in ("DT", "D", "Lambda", "DT_lower", "D_lower", "Lambda_lower")
+           if not math.isfinite(values[k])]  # fmt: skip
     if bad:  # a pole: the order-K diffusion matrix of 𝓐0 singular (a relaxation gap at 0)
         raise ValueError(f"the converged {', '.join(bad)} are not finite here (a pole)")
     return values

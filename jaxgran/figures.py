@@ -182,7 +182,7 @@ def _marginal_rows(label, panel, series, base, marginal, method):
             converged=bool(r.converged),
             breakdown=bool(r.breakdown),
             artefact=bool(r.artefact),
-            settled=bool(getattr(r, "settled", True)),
+            settled=bool(r.settled) if hasattr(r, "settled") else None,  # converged only
         )
         for r in marginal.itertuples()
     ]

@@ -21,6 +21,8 @@ from .segregation import thermal_diffusion_factor
 from .sonine import SETTLED, _order
 from .transport import relaxation_gaps
 
+MAX_ORDER = 6  # P = P0 = K = 6: the highest the quadrature rules hold (sonine.MAX_DEGREE)
+
 __all__ = ["ARTEFACT_POINTS", "PhaseDiagram", "phase_diagram", "plot_phase_diagram"]
 
 
@@ -169,6 +171,8 @@ def phase_diagram(
         if v.ndim != 1 or v.size < 2 or np.any(np.diff(v) <= 0):
             raise ValueError(f"{name} must be an increasing 1-D grid of at least 2 points")
     K = None if sonine is None else _order("sonine", sonine)
+    if K is not None and K > MAX_ORDER:
+        raise ValueError(f"sonine must be a Sonine order in 1..{MAX_ORDER}, got {K}")
     base = check_params(base)  # here, so that the programs below hold no run-time check
     with unchecked():  # (which JAX's persistent cache would refuse to keep)
         grid = sweep(_lambda_and_gaps, base, size_ratio=size_ratio, mass_ratio=mass_ratio)
@@ -198,8 +202,9 @@ def phase_diagram(
             xs, lam, gap = _refine(base, *(jnp.asarray(e[pad]) for e in (a, b, ends[:, 4])), log)
         xs, lam, gap = np.asarray(xs)[:n], np.asarray(lam)[:n], np.asarray(gap)[:n]
     else:
-        xs, lam = _refine_converged(base, a, b, ends[:, 5], ends[:, 6], log, K,
-                                    1e-8 if L.dtype == np.float64 else 1e-4)  # fmt: skip
+        if tol is None:
+            tol = 1e-8 if L.dtype == np.float64 else 1e-4
+        xs, lam = _refine_converged(base, a, b, ends[:, 5], ends[:, 6], log, K, tol)
         with unchecked():
             gaps = jax.vmap(lambda w, m: relaxation_gaps(base.replace(size_ratio=w, mass_ratio=m)))
             gap = np.minimum(*map(np.asarray, gaps(jnp.asarray(xs[:, 0]), jnp.asarray(xs[:, 1]))))

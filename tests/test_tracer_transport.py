@@ -208,3 +208,13 @@ def test_solve_carries_the_transport():
     assert any("D_T*, D* or Lambda" in f for f in s.flags) == (not bool(d.settled))
     bare = jg.sonine.solve(p, 2, transport=False)
     assert bare.DT is None and bare.transport_settled is None and bare.D0 == s.D0
+    assert "DT" in dict(s) and "DT" not in dict(bare) and None not in dict(bare).values()
+
+
+def test_a_zero_of_lambda_at_infinite_gravity_can_settle():
+    """Dilute, elastic, μ = 1: −D*/D0* = μξ = 1, so Λ/|g*| = −(D0* + D*)/(ξD0*) = 0 at every
+    order. Its change is measured against the size of its terms, not against |Λ| = 0 (which
+    made ``moved`` 0/0)."""
+    p = jg.Params(alpha=1.0, size_ratio=2.0, mass_ratio=1.0, phi=0.0, gstar=-INF)
+    d = tt.diffusion(p, K=2)
+    assert abs(float(d.Lambda)) < 1e-12 and np.isfinite(float(d.moved))
