@@ -8,16 +8,18 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 """
 
 import importlib
+import sys
 
 from . import (
     checks,
     collisions,
+    diffusion_regimes,
     gas,
     gas_transport,
-    msd,
     segregation,
     sim,
     sonine,
+    statistics,
     tracer,
     tracer_transport,
     transport,
@@ -70,6 +72,9 @@ from .transport import (
 
 __version__ = "0.1.0"
 
+msd = diffusion_regimes  # its old name: ``jaxgran.msd`` and ``import jaxgran.msd`` still work
+sys.modules[f"{__name__}.msd"] = diffusion_regimes
+
 # Loaded on first use, so that ``import jaxgran`` stays light: these pull in xarray, pandas,
 # contourpy, optax, matplotlib or Dask (name -> module that defines it).
 _LAZY = {
@@ -118,6 +123,7 @@ __all__ = [
     "delta_star",
     "dgamma0",
     "dilute_limit",
+    "diffusion_regimes",
     "dimensional",
     "dmu0_dphi",
     "dp_dn",
@@ -160,6 +166,7 @@ __all__ = [
     "solid_fraction",
     "sonine",
     "stationary_temperature",
+    "statistics",
     "sweep",
     "thermal_diffusion_factor",
     "theta",

@@ -20,6 +20,7 @@ from .checks import check_params, unchecked
 from .params import FIELDS, Params
 from .phase import phase_diagram, plot_phase_diagram
 from .report import csv_rows, read_row
+from .statistics import window_mean
 from .theory import coefficients
 
 __all__ = ["DSMC_FIGURES", "FIGURES", "MD_FIGURES", "MD_LONG_FIGURES", "make_figures"]
@@ -808,28 +809,16 @@ def _msd_points():
     return [dict(alpha=a, alpha0=a, lam=4.0) for a in MSD_ALPHAS]
 
 
-def _two_regimes(t, groups, tau):
-    """:func:`jaxgran.msd.two_regimes` with fig.MSD's windows: D on 2τ–10τ against D on the
-    fit window of D0* (the last 80% of the lags)."""
-    from . import msd as regimes
-
-    return regimes.two_regimes(t, groups, (2 * tau, 10 * tau), (0.2 * t.max(), t.max()))
-
-
-def _tracer_D(r, n_sigma2):
-    """The tracer's D = MSD slope/4 of a result, back from its D0* (:func:`.fit_D0`)."""
-    return r["D0"] * r["T"] / (n_sigma2 * math.sqrt(2 * r["T"]))
-
-
 def _msd_figure(out, label, method, title, transient, **run_kw):
     """Tracer MSD at nσ² = 0.4, λ = 4, ω = μ = 1, α = 0.2, 0.5, 0.8. Left (log–log): the MSD,
     the ballistic line ⟨v0²⟩t² (dotted) and the final diffusive line 4Dt (dashed, from the
     fitted D0*). Right: the local slope D(t) = (1/4) d⟨Δr²⟩/dt over the final D, with its
-    standard-error band over tracer groups × replicas (:func:`jaxgran.msd.local_slope`), and
-    for MD the Green–Kubo D(t) = ½∫₀^t ⟨v0(0)·v0(s)⟩ds over the final D (dotted). If
-    ``transient``, the two-regime test of :func:`jaxgran.msd.two_regimes` (D on 2τ–10τ against
-    the final window of the D0* fit, distinct beyond 3σ) goes into the CSV and the legend."""
-    from . import msd as regimes
+    standard-error band over tracer groups × replicas
+    (:func:`jaxgran.diffusion_regimes.local_slope`), and for MD the Green–Kubo
+    D(t) = ½∫₀^t ⟨v0(0)·v0(s)⟩ds over the final D (dotted). If ``transient``, the two-regime
+    test of :func:`jaxgran.diffusion_regimes.two_regimes_in_tau` (D on 2τ–10τ against the final
+    window of the D0* fit, distinct beyond 3σ) goes into the CSV and the legend."""
+    from . import diffusion_regimes as regimes
     from .gas import solid_fraction
     from .sim.observables import mean_free_time
 
@@ -841,11 +830,11 @@ def _msd_figure(out, label, method, title, transient, **run_kw):
     for a, r, color in zip(alphas, res, MSD_COLORS):
         t, msd, groups = r["lags"], r["msd"], r["msd_groups"]
         v2 = 2 * r["T"] * r["gamma0"]  # <v0^2> = 2 T0/m0 (d = 2, m0 = m = 1)
-        D = _tracer_D(r, n_sigma2)
+        D = regimes.tracer_D(r, n_sigma2)
         test = dict(D_transient=float("nan"), D_transient_err=float("nan"), z=float("nan"),
                     D_final_err=r["D0_err"] / r["D0"] * D, distinct=False)  # fmt: skip
         if transient and ((t >= 2 * tau) & (t <= 10 * tau)).sum() >= 3:
-            test = _two_regimes(t, groups, tau)
+            test = regimes.two_regimes_in_tau(t, groups, tau)
         text = f"$\\alpha={a:g}$" + (f", $z={test['z']:+.1f}$" if transient else "")
         ax.loglog(t, msd, "-", color=color, label=text)
         ballistic, late = t < 2 * tau, t > 5 * tau
@@ -905,9 +894,10 @@ def fig_msd_size(out="figures", **run_kw):
     """fig.MSD_size: fig.MSD's curve (a) (α = 0.2, nσ² = 0.4, λ = 4, ω = μ = 1) at the system
     sizes and tracer numbers of :data:`MSD_SIZES`: the local slope D(t) of each over the final D
     of N = 4000 with one tracer, with standard-error bands over tracer groups × replicas. The
-    CSV has each set-up's D0*, and the two-regime test of :func:`jaxgran.msd.two_regimes`
-    (D on 2τ–10τ against the fit window of D0*, the last 80% of the lags)."""
-    from . import msd as regimes
+    CSV has each set-up's D0*, and the two-regime test of
+    :func:`jaxgran.diffusion_regimes.two_regimes_in_tau` (D on 2τ–10τ against the fit window of
+    D0*, the last 80% of the lags)."""
+    from . import diffusion_regimes as regimes
     from .gas import solid_fraction
     from .sim.observables import mean_free_time
 
@@ -916,13 +906,13 @@ def fig_msd_size(out="figures", **run_kw):
     runs = [protocol(label, "MD", **{**run_kw, "particles": N, "tracers": N0})
             for N, N0 in MSD_SIZES]  # fmt: skip
     res = [_simulate("MD", [point], n_sigma2, **run)[0] for run in runs]
-    base = _tracer_D(res[MSD_SIZES.index((4000, 1))] if (4000, 1) in MSD_SIZES else res[0],
-                     n_sigma2)  # fmt: skip
+    reference = res[MSD_SIZES.index((4000, 1))] if (4000, 1) in MSD_SIZES else res[0]
+    base = regimes.tracer_D(reference, n_sigma2)
     fig, (ax,) = _panels(1, width=5.5, height=4.2)
     rows = []
     for (N, N0), r, color in zip(MSD_SIZES, res, ("tab:orange", "k", "tab:purple", "tab:cyan")):
         t, groups = r["lags"], r["msd_groups"]
-        test = _two_regimes(t, groups, tau)
+        test = regimes.two_regimes_in_tau(t, groups, tau)
         mid, slope, err = regimes.local_slope(t, groups)
         text = (f"$N={N}$, $N_0={N0}$: $D_0^*={r['D0']:.3f}\\pm{r['D0_err']:.3f}$, "
                 f"$z={test['z']:+.1f}$")  # fmt: skip
@@ -941,13 +931,6 @@ def fig_msd_size(out="figures", **run_kw):
                  fontsize=10)  # fmt: skip
     ax.legend(fontsize=7)
     return _save(fig, rows, label, out)
-
-
-def _near(x, err, r, lo, hi):
-    """The mean of a profile ``x`` (errors ``err``) over the bins lo ≤ r < hi, and its error
-    (the bins' errors taken as independent)."""
-    inside = (r >= lo) & (r < hi)
-    return float(np.mean(x[inside])), float(np.sqrt(np.sum(err[inside] ** 2)) / inside.sum())
 
 
 def fig_cloud(out="figures", **run_kw):
@@ -976,7 +959,7 @@ def fig_cloud(out="figures", **run_kw):
         for q in ("n", "T"):
             (y0, e0), (y1, e1) = curves[q, "tracer"], curves[q, "gas"]
             rel, rel_err = y0 / y1 - 1, np.hypot(e0 / y1, y0 * e1 / y1**2)
-            near[f"d{q}_near"], near[f"d{q}_near_err"] = _near(rel, rel_err, x, 1.0, 3.0)
+            near[f"d{q}_near"], near[f"d{q}_near_err"] = window_mean(rel, rel_err, x, 1.0, 3.0)
         columns = {f"{q}_{kind}{tail}": curves[q, kind][i] for q, kind in curves
                    for i, tail in enumerate(("", "_err"))}  # fmt: skip
         rows += [dict(label=label, alpha=a, lam=4.0, n_sigma2=n_sigma2, r=ri,

@@ -1,4 +1,5 @@
-"""The MSD regime tools (jaxgran.msd) on synthetic MSD curves with known slopes."""
+"""The MSD regime tools (jaxgran.diffusion_regimes, formerly jaxgran.msd) on synthetic MSD
+curves with known slopes."""
 
 import numpy as np
 import pytest
@@ -40,3 +41,22 @@ def test_bad_windows():
         msd.window_slope(t, _curves(t, (1, 1), 1.0), 5.0, 5.5)
     with pytest.raises(ValueError, match="width must be"):
         msd.local_slope(t, _curves(t, (1, 1), 1.0), width=1)
+
+
+def test_the_figures_windows_and_the_old_name():
+    """fig.MSD's test (2τ–10τ against the last 80% of the lags) and the tracer's D of a result;
+    ``jaxgran.msd`` is ``jaxgran.diffusion_regimes``, its new name."""
+    import jaxgran.msd
+
+    from jaxgran import diffusion_regimes, statistics
+
+    assert jaxgran.msd is msd is diffusion_regimes
+    t = np.geomspace(0.1, 300.0, 60)
+    assert msd.regime_windows(t, 1.0) == ((2.0, 10.0), (0.2 * t[-1], t[-1]))
+    curves = _curves(t, (0.6, 0.45), 10.0)
+    assert msd.two_regimes_in_tau(t, curves, 1.0) == msd.two_regimes(
+        t, curves, (2.0, 10.0), (0.2 * t[-1], t[-1])
+    )
+    assert msd.tracer_D(dict(D0=0.24, T=0.5), 0.4) == pytest.approx(0.3)  # D = D0* T/(n σ² √(2T))
+    mean, err = statistics.window_mean(np.arange(5.0), np.ones(5), np.arange(5.0), 1.0, 3.0)
+    assert (mean, err) == (1.5, pytest.approx(np.sqrt(2) / 2))

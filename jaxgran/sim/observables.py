@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import gas
+from ..statistics import standard_error
 
 
 @dataclass(frozen=True)
@@ -197,16 +198,6 @@ def mean_free_time(phi):
     """τ = 1/ν_c, ν_c = √(2π) χ n σ v0 (the Enskog collision frequency of a gas disk), in the
     simulations' units σ = m = 1 and v0 = √(2T/m) = 1 (the predicted HSS temperature T = 1/2)."""
     return 1.0 / (math.sqrt(2.0 * math.pi) * gas.chi(phi) * gas.reduced_density(phi))
-
-
-def standard_error(x, axis=0):
-    """The standard error of the mean of ``x`` over ``axis`` (samples: replicas, groups), NaN
-    with fewer than two samples."""
-    x = np.asarray(x, float)
-    n = x.shape[axis]
-    if n < 2:
-        return np.full(np.delete(x.shape, axis), np.nan)
-    return np.std(x, axis=axis, ddof=1) / math.sqrt(n)
 
 
 def green_kubo(lag_times, vacf: VACF, grid: LagGrid, tracers, *, v2, T, mass_ratio, n_sigma2):

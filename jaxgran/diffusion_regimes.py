@@ -5,6 +5,8 @@ All functions take the MSD per independent group of tracers (a replica, or a gro
 within one), ``curves`` of shape (groups, lags), as :func:`jaxgran.dsmc.measure` and
 :func:`jaxgran.md.measure` return it (``msd_groups``, on the lag times ``lags``); errors are
 standard errors over the groups, so they include the run-to-run spread. d = 2.
+
+Formerly ``jaxgran.msd``, a name that the variable ``msd`` shadowed; it still imports.
 """
 
 from __future__ import annotations
@@ -13,9 +15,16 @@ import math
 
 import numpy as np
 
-from .sim.observables import standard_error
+from .statistics import standard_error
 
-__all__ = ["local_slope", "two_regimes", "window_slope"]
+__all__ = [
+    "local_slope",
+    "regime_windows",
+    "tracer_D",
+    "two_regimes",
+    "two_regimes_in_tau",
+    "window_slope",
+]
 
 
 def _slopes(t, curves):
@@ -65,3 +74,20 @@ def two_regimes(t, curves, transient, final, sigmas=3.0):
     z = (d_tr - d_f) / math.hypot(e_tr, e_f)
     return dict(D_transient=d_tr, D_transient_err=e_tr, D_final=d_f, D_final_err=e_f, z=z,
                 distinct=bool(abs(z) > sigmas))  # fmt: skip
+
+
+def regime_windows(t, tau):
+    """The windows of the paper's two-regime test on the lag times ``t`` (τ the mean free
+    time): the transient 2τ–10τ, and the final one of the D0* fit, the last 80% of the lags."""
+    return (2 * tau, 10 * tau), (0.2 * t.max(), t.max())
+
+
+def two_regimes_in_tau(t, curves, tau, sigmas=3.0):
+    """:func:`two_regimes` on the windows of :func:`regime_windows` (as fig.MSD draws it)."""
+    return two_regimes(t, curves, *regime_windows(t, tau), sigmas=sigmas)
+
+
+def tracer_D(result, n_sigma2):
+    """The tracer's D = MSD slope/4 of a simulation result (a dict with ``D0``, ``T``), back
+    from its reduced D0* (:func:`jaxgran.sim.observables.fit_D0`) at density ``n_sigma2``."""
+    return result["D0"] * result["T"] / (n_sigma2 * math.sqrt(2 * result["T"]))
