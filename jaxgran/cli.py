@@ -12,6 +12,7 @@ import warnings
 import numpy as np
 
 from ._io import check_writable
+from .figures.labels import LABELS as FIGURE_LABELS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -594,15 +595,14 @@ def build_parser():
     coef.add_argument("--P0", type=int, help="tracer Sonine order with --sonine (default K)")
     coef.set_defaults(run=_noted(_coefficients))
 
-    # the labels are checked by make_figures: listing them here would import matplotlib (and
-    # half a second) into every command
+    # the labels are plain data (jaxgran.figures.labels: no matplotlib); make_figures checks
+    # them, in one line that names them all
     figs = sub.add_parser("figures", help="regenerate the paper's figures (PNG + CSV)")
     figs.add_argument(
         "--only",
         nargs="+",
         metavar="LABEL",
-        help="only these labels: fig1, fig2, fig_seg1, ..., fig.simcaseI, ... (the figures' "
-        "file names; an unknown label lists them all)",
+        help="only these labels (the figures' file names): " + ", ".join(FIGURE_LABELS),
     )
     figs.add_argument("--dsmc", action="store_true", help="also the DSMC figures (several minutes)")
     figs.add_argument("--md", action="store_true", help="also the MD figures (~16 minutes)")

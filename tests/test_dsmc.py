@@ -427,7 +427,7 @@ def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):
 
     from jaxgran import figures, sonine
 
-    monkeypatch.setattr(figures, "SONINE_ORDER", 2)  # the converged columns: a cheap order
+    monkeypatch.setattr(figures.protocols, "SONINE_ORDER", 2)  # the converged columns: cheap
     tiny = dict(particles=200, tracers=16, collision_times=10, equilibration=2)
     figures.fig_simcaseI(str(tmp_path), **tiny)
     figures.fig_simcaseII(str(tmp_path), **tiny)

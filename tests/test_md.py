@@ -363,10 +363,10 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
 
     tiny = dict(particles=200, tracers=2, replicas=2, collision_times=6, equilibration=1,
                 max_lag=None)  # fmt: skip
-    monkeypatch.setattr(figures, "MD_DENSITIES_I", (0.1,))
-    monkeypatch.setattr(figures, "MSD_SIZES", ((200, 1), (300, 2)))
-    monkeypatch.setattr(figures, "SONINE_ORDER", 2)  # the converged columns: a cheap order
-    monkeypatch.setattr(figures, "MD_DENSITIES_III", (0.1, 0.2))
+    monkeypatch.setattr(figures.protocols, "MD_DENSITIES_I", (0.1,))
+    monkeypatch.setattr(figures.protocols, "MSD_SIZES", ((200, 1), (300, 2)))
+    monkeypatch.setattr(figures.protocols, "SONINE_ORDER", 2)  # the converged columns: cheap
+    monkeypatch.setattr(figures.protocols, "MD_DENSITIES_III", (0.1, 0.2))
     # an earlier DSMC run of fig.simcaseI: its rows are kept when only MD is rerun
     figures.fig_simcaseI(str(tmp_path), methods=("DSMC",), particles=100, tracers=8,
                          replicas=1, collision_times=2, equilibration=1)  # fmt: skip

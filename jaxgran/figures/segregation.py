@@ -14,10 +14,12 @@ import math
 
 import numpy as np
 
-from . import gas
-from .figures import _panels, _save, plt_color, protocol
-from .params import Params
-from .phase import phase_diagram, plot_phase_diagram
+from .. import gas
+from ..params import Params
+from ..phase import phase_diagram, plot_phase_diagram
+from .plotting import _panels, plt_color
+from .protocols import protocol
+from .tables import _save
 
 TRACER_SCALE = 12.0  # σ
 SONINE = 4  # the converged theory's order (jaxgran.tracer_transport)
@@ -37,7 +39,7 @@ def column_for(p: Params):
     """(gravity G, height H) for the point ``p`` (φ the box's mean): the gas's scale height
     h = ξ/G = max(s, 1)·h0 with s = −D*/D0* (first Sonine) and h0 = :data:`TRACER_SCALE`, and
     H = 2.5 h."""
-    from .sim.column import theory
+    from ..sim.column import theory
 
     s = theory(p, p.phi)["first_sonine"]
     h = max(s, 1.0) * TRACER_SCALE
@@ -52,8 +54,8 @@ def converged_boundary(base: Params, omegas, K=SONINE):
     import jax
     import jax.numpy as jnp
 
-    from .checks import unchecked
-    from .tracer_transport import diffusion
+    from ..checks import unchecked
+    from ..tracer_transport import diffusion
 
     def excess(log_mu, w):
         c = diffusion(base.replace(size_ratio=w, mass_ratio=jnp.exp(log_mu)), K=K)
@@ -72,7 +74,7 @@ def converged_boundary(base: Params, omegas, K=SONINE):
 
 
 def _measured(series, p, run):
-    from .sim import column
+    from ..sim import column
 
     G, H = column_for(p)
     r = column.run(p, gravity=G, height=H, progress=True, **run)[0][0]
@@ -93,7 +95,7 @@ def fig_segregation(out="figures", **override):
     with first Sonine's −D*/D0* (line) and its value with the run's own T gradient (open);
     (c) the MD's verdicts (BNE: s < 1 beyond 2 errors, RBNE: s > 1, none) on fig_seg2's
     first-Sonine boundary at φ = 0.1, and the converged one (:func:`converged_boundary`)."""
-    from .sim.column import theory
+    from ..sim.column import theory
 
     elastic = protocol("fig.segregation", "MD", "elastic", **override)
     inelastic = protocol("fig.segregation", "MD", "inelastic", **override)
@@ -141,7 +143,7 @@ def fig_segregation(out="figures", **override):
              title=rf"(b) $\alpha=\alpha_0={a:g}$, $\omega={w:g}$: BNE below 1")  # fmt: skip
     ax_b.legend(fontsize=7)
     base = Params(alpha=a, alpha0=a, phi=gas.solid_fraction(n), lam=1.0, gstar=-math.inf)
-    from .figures import MASS_RATIOS, SIZE_RATIOS
+    from .protocols import MASS_RATIOS, SIZE_RATIOS
 
     plot_phase_diagram(phase_diagram(base, SIZE_RATIOS, MASS_RATIOS), ax_c, label="first Sonine",
                        shade=True, poles=True)  # fmt: skip
