@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import run_cli, run_cli_process
+from conftest import run_cli, run_cli_process, run_python
 
 import jaxgran as jg
 from jaxgran.figures import FIGURES
@@ -121,3 +121,25 @@ def test_phase_diagram_cli_bad_ranges(tmp_path, ranges, text):
     assert run.returncode == 2 and "Traceback" not in run.stderr
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and text in lines[0], run.stderr
+
+
+def test_the_labels_are_data_that_import_no_matplotlib():
+    """The CLI's parser lists the labels of jaxgran.figures.labels, and the figures' data
+    (protocols, runs) load, without matplotlib; the registries draw every label."""
+    from jaxgran import figures
+    from jaxgran.figures import labels
+
+    script = (
+        "import sys, jaxgran.cli, jaxgran.figures.protocols, jaxgran.figures.runs\n"
+        "help = jaxgran.cli.build_parser().format_help()\n"
+        "print('matplotlib' in sys.modules)\n"
+    )
+    assert run_python(script).strip() == "False"
+    registries = (figures.FIGURES, figures.DSMC_FIGURES, figures.MD_FIGURES,
+                  figures.MD_LONG_FIGURES, figures.SEGREGATION_FIGURES)  # fmt: skip
+    assert [list(r) for r in registries] == [
+        list(t) for t in (labels.THEORY, labels.DSMC, labels.MD, labels.MD_LONG, labels.SEGREGATION)
+    ]
+    assert list({k: f for r in registries for k, f in r.items()}) == labels.LABELS
+    assert all(callable(f) for r in registries for f in r.values())
+    assert figures.fig1 is figures.theory.fig1 and figures.PROTOCOLS is figures.protocols.PROTOCOLS
