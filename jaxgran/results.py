@@ -245,9 +245,9 @@ def results_markdown(folder="figures") -> str:
             parts.append(
                 f"## Two diffusive regimes? {label} ({who})\n\nFrom `figures/{label}.csv` "
                 f"(λ = {_g(some[0]['lam'])}, nσ² = {_g(some[0]['n_sigma2'])}): the final D "
-                "(simulation units), the test of `jaxgran.diffusion_regimes.two_regimes` (a transient D "
-                "distinct from the final one beyond 3σ; z > 0 when the transient D is "
-                "larger, the paper's order), and the largest local slope "
+                "(simulation units), the test of `jaxgran.diffusion_regimes.two_regimes` "
+                "(a transient D distinct from the final one beyond 3σ; z > 0 when the "
+                "transient D is larger, the paper's order), and the largest local slope "
                 "¼ d⟨Δr²⟩/dt up to 10τ (its error that of the slope only) and when it is "
                 "reached.\n\n"
                 + _table(lambda rs, tau=tau: _msd(rs, tau), some, path(label))
