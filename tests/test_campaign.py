@@ -322,16 +322,6 @@ def test_bad_plans_one_line_and_exit_2_before_any_worker(case, tmp_path, capsys,
     assert not store.exists()
 
 
-def test_cli_bad_options_exit_2(capsys, tmp_path):
-    for argv in (["--store", str(tmp_path), "--workers", "0", "p.toml"],
-                 ["--store", str(tmp_path), "--workers", "2", "--scheduler", "tcp://x:1"],
-                 ["--stor", str(tmp_path)]):  # fmt: skip
-        with pytest.raises(SystemExit) as exit:
-            cli.main(["campaign", *argv])
-        assert exit.value.code == 2
-        assert capsys.readouterr().err.count("\n") == 1
-
-
 def test_killed_worker_campaign_completes_with_the_same_results(client, tmp_path):
     """SIGKILL the worker that runs a task between two of its checkpoints: the task resumes on
     a worker from its checkpoint, the campaign completes, and every result is the sequential

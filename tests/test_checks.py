@@ -99,28 +99,6 @@ def test_cli_table():
     assert "Lambda" in out.stdout and "D0*" in out.stdout and "g*=-1.5" in out.stdout
 
 
-@pytest.mark.parametrize(
-    "args,text",
-    [
-        (["coefficients", "--alpha", "1.5"], "alpha must be in (0, 1]"),
-        (["coefficients", "--alpha", "0.5", "--phi", "0.99"], "phi must be in [0, 0.9069)"),
-        (
-            ["coefficients", "--alpha", "0.5", "--mass-ratio", "0"],
-            "mass_ratio must be in [1e-06, 1e+06]",
-        ),
-        (["coefficients", "--alpha", "x"], "invalid float value"),
-        (["coefficients"], "required"),
-        (["nonsense"], "invalid choice"),
-    ],
-)
-def test_cli_bad_input_one_line_error(args, text):
-    out = run_cli(*args)
-    assert out.returncode != 0
-    assert "Traceback" not in out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and text in lines[0], out.stderr
-
-
 def test_unchecked_programs_hold_no_run_time_check():
     """``checks.unchecked`` (for callers that checked their concrete inputs) traces no
     ``error_if``: the program has no host callback, so JAX's disk cache can keep it."""

@@ -140,30 +140,6 @@ def test_cli_segregation_json_and_resume(tmp_path):
     assert resumed["slope"] == r["slope"] and resumed["n0"] == r["n0"]
 
 
-@pytest.mark.parametrize(
-    "extra,match",
-    [
-        (["--gravity", "0"], "--gravity must be a finite number > 0"),
-        (["--gravity", "-1"], "--gravity must be a finite number > 0"),
-        (["--gravity", "nan"], "--gravity must be a finite number > 0"),
-        (["--height", "1.2"], "the walls are closer than a disk"),
-        (["--height", "-3"], "--height must be a finite number > 0"),
-        (["--density", "5"], "n_sigma2 must be in [0, 2/sqrt(3))"),
-        (["--density", "0.8"], "density too high"),
-        (["--sonine", "9"], "invalid choice"),
-    ],
-)
-def test_cli_segregation_bad_input_is_one_line(extra, match):
-    r = run_cli(*SEG, "--collision-times", "4", *extra)
-    assert r.returncode == 2 and r.stdout == ""
-    assert len(r.stderr.strip().splitlines()) == 1 and match in r.stderr, r.stderr
-
-
-def test_cli_segregation_needs_gravity():
-    r = run_cli("segregation", "--alpha", "0.9", "--density", "0.05")
-    assert r.returncode == 2 and "--gravity is required" in r.stderr
-
-
 def barometric_profile(y, n_start, T, g):
     """The gas's density up the column from hydrostatics with jaxgran's hard-disk equation of
     state: d ln n/dy = −g/(T ξ(φ)), ξ = p* + φ∂p*/∂φ at Δ* = 0 (Eq. 1.13; RK4 between the bin

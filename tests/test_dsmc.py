@@ -400,26 +400,6 @@ def test_dsmc_cli_json_and_seed():
                            "delta_star": pytest.approx(float(jg.delta_star(0.8))),
                            "a2": 0.0, "b2": 0.0}  # fmt: skip
     assert r["converged"]["order"] == 4 and r["converged"]["b2"] == pytest.approx(float(s.b[0]))
-    both = run_cli(*args[:-1], "--phi", "0.1")
-    assert both.returncode == 2 and "not allowed with argument" in both.stderr
-
-
-@pytest.mark.parametrize(
-    "args,text",
-    [
-        (["--particles", "1"], "particles must be >= 2"),
-        (["--steps-per-collision", "0"], "no longer than the mean collision time"),
-        (["--alpha", "1.5"], "alpha must be in (0, 1]"),
-        (["--density", "1.3"], "n_sigma2 must be in"),
-    ],
-)
-def test_dsmc_cli_bad_input(args, text):
-    from conftest import run_cli
-
-    out = run_cli("dsmc", "--alpha", "0.8", "--particles", "50", "--tracers", "8", *args)
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and text in lines[0], out.stderr
 
 
 def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):

@@ -54,13 +54,10 @@ def test_marginal_csv_points_are_zeros_of_lambda(figures_dir, label):
         assert abs(jg.thermal_diffusion_factor(p)) < 1e-8
 
 
-def test_only_and_bad_label(tmp_path):
+def test_only(tmp_path):
     run = run_cli("figures", "--only", "fig2", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig2.csv", "fig2.png"]
-    bad = run_cli("figures", "--only", "fig9")
-    assert bad.returncode == 2 and "Traceback" not in bad.stderr
-    assert len(bad.stderr.strip().splitlines()) == 1 and "unknown figure label" in bad.stderr
 
 
 def test_phase_diagram_cli(tmp_path):
@@ -93,30 +90,3 @@ def test_phase_diagram_cli(tmp_path):
     assert {"branch", "size_ratio", "mass_ratio", "Lambda", "converged"} <= set(marginal.columns)
     assert np.all(abs(marginal[marginal.converged].Lambda) < 1e-8) and marginal.converged.any()
     assert (tmp_path / "pd" / "seg.png").stat().st_size > 1000
-
-
-@pytest.mark.parametrize(
-    "ranges,text",
-    [
-        (["10:0.2:12", "0.05:20:10"], "inverted"),
-        (["0.2:5:1", "0.05:20:10"], "N >= 2"),
-        (["0.2:5", "0.05:20:10"], "LO:HI:N"),
-        (["0:5:4", "0.05:20:10"], "size_ratio must be in [1e-06, 1e+06]"),
-    ],
-)
-def test_phase_diagram_cli_bad_ranges(tmp_path, ranges, text):
-    run = run_cli(
-        "phase-diagram",
-        "--alpha",
-        "0.8",
-        "--size-ratio",
-        ranges[0],
-        "--mass-ratio",
-        ranges[1],
-        "--log",
-        "--out",
-        str(tmp_path / "x"),
-    )
-    assert run.returncode == 2 and "Traceback" not in run.stderr
-    lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and text in lines[0], run.stderr

@@ -189,59 +189,7 @@ def test_a_cut_csv_is_named(tmp_path):
         figures._kept_rows(str(tmp_path), "fig.simcaseI", ("DSMC",))
 
 
-# 5-6. one line for every expected failure; valid input that crashed
-
-
-@pytest.mark.parametrize(
-    "args, text",
-    [
-        (["dsmc", "--alpha", "0.8", "--collision-times", "inf"], "more than the 1e+09"),
-        (["dsmc", "--alpha", "0.8", "--collision-times", "1e30"], "more than the 1e+09"),
-        (["dsmc", "--alpha", "0.8", "--collision-times", "0.01"], "too short for an MSD"),
-        (["dsmc", "--alpha", "0.8", "--steps-per-collision", "100000000"], "[1, 10000]"),
-        (["dsmc", "--alpha", "0.8", "--seed", "1e23"], "invalid _seed value"),
-        (["dsmc", "--alpha", "0.8", "--seed", str(2**40)], "the seed must be in [0, 2^32)"),
-        (["dsmc", "--alpha", "0.8", "--particles", "1000000000"], "more than this machine"),
-        (
-            ["md", "--alpha", "0.8", "--density", "0.1", "--tracers", "40", "--particles", "10"],
-            "tracers must be fewer than the gas particles",
-        ),  # fmt: skip
-        (["md", "--alpha", "0.8"], "--density is required"),
-        (["coefficients", "--alpha", "0.8", "--size-ratio", "1e300"], "size_ratio must be in"),
-        (["coefficients", "--alpha", "0.8", "--mass-ratio", "1e300"], "mass_ratio must be in"),
-        (["coefficients", "--alpha", "0.8", "--lam", "1e200"], "lam must be in"),
-        (
-            [
-                "phase-diagram",
-                "--alpha",
-                "0.9",
-                "--size-ratio",
-                "-1:10:5",
-                "--mass-ratio",
-                "0.1:1:3",
-                "--out",
-                "x",
-            ],
-            "size_ratio must be in",
-        ),  # fmt: skip
-        (
-            [
-                "phase-diagram",
-                "--alpha",
-                "0.9",
-                "--size-ratio",
-                "0.1:1:100000",
-                "--mass-ratio",
-                "0.1:1:100000",
-                "--out",
-                "x",
-            ],
-            "more than this machine",
-        ),  # fmt: skip
-    ],
-)
-def test_cli_failures_are_one_line(args, text):
-    one_line_error(run_cli(*args), text)
+# 5-6. valid input that crashed (the one-line failures: test_cli_errors.py)
 
 
 def test_phase_diagram_outputs(tmp_path):

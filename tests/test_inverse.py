@@ -133,14 +133,6 @@ def test_cli_fit_reads_a_figure_csv(tmp_path):
     out = json.loads(done.stdout)
     assert abs(out["values"]["lam"] - 0.7) < 1e-8 and out["converged"] and out["flags"] == []
     assert set(out) >= {"values", "errors", "covariance", "chi2_dof", "converged", "flags"}
-    for bad, message in [
-        (["--where", "method=DSMC"], "no rows"),
-        (["--fixed", "alpha=0.5"], "also a column"),
-        (["--free", "alpha0"], "varies across the rows"),
-    ]:
-        done = run_cli(*common, *bad)
-        assert done.returncode == 2 and message in done.stderr
-        assert done.stderr.count("\n") == 1, done.stderr
 
 
 def test_float32_fit_matches_float64():
@@ -180,21 +172,6 @@ def test_sonine_models_are_named_cached_and_refuse_what_they_do_not_offer():
     for key, order, text in (("DT", 4, "offers"), ("a2", 1, "order >= 2"), ("D0", 7, "1..6")):
         with pytest.raises(ValueError, match=text):
             jg.sonine_model(key, order)
-
-
-@pytest.mark.parametrize(
-    "extra,text",
-    [
-        (["--target", "DT", "--sonine", "2"], "first Sonine only"),
-        (["--target", "a2"], "needs --sonine K"),
-    ],
-)
-def test_cli_sonine_fit_refuses_targets_it_cannot_fit(tmp_path, extra, text):
-    path = tmp_path / "data.csv"
-    path.write_text("alpha,D0,D0_err,DT,DT_err,a2,a2_err\n0.8,0.3,0.01,0.1,0.01,0.01,0.01\n")
-    out = run_cli("fit", str(path), "--free", "lam", *extra)
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and text in out.stderr
 
 
 @pytest.mark.slow  # an order-2 fit's compile; .ci/run runs it

@@ -336,25 +336,6 @@ def test_md_cli_engine_option(monkeypatch, capsys, flag, engine):
     assert seen["engine"] == engine and "recorded" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(
-    "args,text",
-    [
-        (["--particles", "1"], "particles must be >= 2"),
-        (["--alpha", "1.5"], "alpha must be in (0, 1]"),
-        (["--density", "3"], "n_sigma2 must be in"),
-        (["--density", "1.0"], "density too high"),
-    ],
-)
-def test_md_cli_bad_input(args, text):
-    from conftest import run_cli
-
-    out = run_cli("md", "--alpha", "0.8", "--density", "0.1", "--particles", "50",
-                  "--tracers", "2", *args)  # fmt: skip
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and text in lines[0], out.stderr
-
-
 @pytest.mark.slow  # long statistics; .ci/run runs it
 def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     import pandas as pd

@@ -173,9 +173,6 @@ def test_cli_sonine():
     assert out["D0"] != pytest.approx(float(s.D0_1), rel=1e-3)  # K = 2 differs from the paper
     assert out["D0"] == pytest.approx(float(s.D0), rel=1e-12)
     assert out["gamma0"] == pytest.approx(float(s.gamma0), rel=1e-12)
-    bad = run_cli("coefficients", "--alpha", "0.8", "--sonine", "9")
-    assert bad.returncode == 2 and "too high for the quadrature" in bad.stderr
-    assert len(bad.stderr.strip().splitlines()) == 1
 
 
 def test_padded_orders_equal_the_static_ones():
