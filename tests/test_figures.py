@@ -6,14 +6,32 @@ import pytest
 from conftest import run_cli, run_cli_process
 
 import jaxgran as jg
+from jaxgran import figures
 from jaxgran.figures import FIGURES
 
 PARAMS = list(jg.FIELDS)
 pytestmark = pytest.mark.xdist_group("figures")  # one worker runs the figures, once
 
 
+# the theory figures in this process, at the cheapest Sonine order with a correction (the
+# order-6 compile of fig.sonine_convergence, and fig_seg1/fig_seg1b's ~50 s of the same
+# marginal curves as fig_seg2/fig_seg3's, run with -m slow, in a real `jaxgran figures`)
+QUICK = ["fig1", "fig2", "fig3", "fig_seg2", "fig_seg3", "fig.sonine_convergence"]
+
+
 @pytest.fixture(scope="module")
-def figures_dir(tmp_path_factory):
+def quick_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("figures")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(figures, "SONINE_ORDER", 2)
+        run = run_cli("figures", "--only", *QUICK, "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    assert f"[{len(QUICK)}/{len(QUICK)}]" in run.stderr  # the progress display
+    return out
+
+
+@pytest.fixture(scope="module")
+def full_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("figures")
     run = run_cli_process("figures", "--out", str(out))
     assert run.returncode == 0, run.stderr
@@ -21,7 +39,17 @@ def figures_dir(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("label", list(FIGURES))
+@pytest.fixture
+def figures_dir(request, label):
+    return request.getfixturevalue("quick_dir" if label in QUICK else "full_dir")
+
+
+def labels(*names):
+    """The labels, those outside QUICK marked slow."""
+    return [n if n in QUICK else pytest.param(n, marks=pytest.mark.slow) for n in names]
+
+
+@pytest.mark.parametrize("label", labels(*FIGURES))
 def test_files_exist_and_are_not_empty(figures_dir, label):
     for ext in ("png", "csv"):
         path = figures_dir / f"{label}.{ext}"
@@ -29,7 +57,16 @@ def test_files_exist_and_are_not_empty(figures_dir, label):
     assert (figures_dir / f"{label}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("label", ["fig1", "fig2", "fig3"])
+@pytest.mark.slow  # every figure, fig.sonine_convergence at its own order 6
+def test_the_whole_command_at_the_figures_own_orders(full_dir):
+    assert sorted(p.name for p in full_dir.iterdir()) == sorted(
+        f"{label}.{ext}" for label in FIGURES for ext in ("csv", "png")
+    )
+    orders = pd.read_csv(full_dir / "fig.sonine_convergence.csv").order
+    assert sorted(set(orders)) == list(range(1, figures.SONINE_ORDER + 1))
+
+
+@pytest.mark.parametrize("label", labels("fig1", "fig2", "fig3"))
 def test_curve_csv_values_are_the_library_values(figures_dir, label):
     df = pd.read_csv(figures_dir / f"{label}.csv")
     assert set(df.panel) == {"a", "b", "c"}
@@ -43,7 +80,7 @@ def test_curve_csv_values_are_the_library_values(figures_dir, label):
             np.testing.assert_allclose(g.value, g.raw / g.raw.iloc[-1], rtol=1e-12)
 
 
-@pytest.mark.parametrize("label", ["fig_seg1", "fig_seg1b", "fig_seg2", "fig_seg3"])
+@pytest.mark.parametrize("label", labels("fig_seg1", "fig_seg1b", "fig_seg2", "fig_seg3"))
 def test_marginal_csv_points_are_zeros_of_lambda(figures_dir, label):
     df = pd.read_csv(figures_dir / f"{label}.csv")
     ok = df[df.converged]
@@ -55,7 +92,8 @@ def test_marginal_csv_points_are_zeros_of_lambda(figures_dir, label):
 
 
 def test_only(tmp_path):
-    run = run_cli("figures", "--only", "fig2", "--out", str(tmp_path))
+    """The command's one real process: ``python -m jaxgran figures --only fig2``."""
+    run = run_cli_process("figures", "--only", "fig2", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig2.csv", "fig2.png"]
 
