@@ -249,7 +249,9 @@ def test_steady_state_delta_star_and_gamma0(engine):
     assert abs(r["gamma0"] / jg.gamma0(p) - 1) < 0.04
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+# the JAX engine's 36 s run in slow; its steps are the numba engine's (the candidate kernel
+# test above) and its whole runs agree in distribution (slow, above)
+@pytest.mark.parametrize("engine", ["numba", pytest.param("jax", marks=pytest.mark.slow)])
 def test_elastic_tracer_diffusion_matches_first_sonine(engine):
     """Elastic disks: the first Sonine D0* is ~3% below the exact (DSMC) value."""
     res, _, _ = dsmc.run(

@@ -135,6 +135,7 @@ def test_cli_fit_reads_a_figure_csv(tmp_path):
     assert set(out) >= {"values", "errors", "covariance", "chi2_dof", "converged", "flags"}
 
 
+@pytest.mark.slow  # 46 s: a fresh interpreter's float32 compiles; .ci/run runs it
 def test_float32_fit_matches_float64():
     """With x64 off the same fit runs in float32, without NaN, and agrees with float64."""
     script = (

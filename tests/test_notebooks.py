@@ -7,9 +7,16 @@ import matplotlib
 import pytest
 
 NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+# the two longest (65 s and 33 s of the default suite's 13 min) run with -m slow; their library
+# calls (jg.fit, jg.phase_diagram) are tested in test_inverse.py and test_phase.py
+SLOW = {"02_phase_diagrams.ipynb", "03_inverse_problems.ipynb"}
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path",
+    [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW else p for p in NOTEBOOKS],
+    ids=lambda p: p.name,
+)
 def test_notebook_runs(path, monkeypatch, tmp_path):
     matplotlib.use("Agg")
     monkeypatch.chdir(tmp_path)
