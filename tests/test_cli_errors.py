@@ -1,6 +1,10 @@
 """Every expected failure of the command line is one line on stderr and exit status 2: one
 table across the commands, run in this process through ``cli.main`` (no interpreter's start-up,
-nothing compiled). Each command's own test file keeps one real ``python -m jaxgran`` run."""
+nothing compiled). The real processes, one a command: coefficients (test_checks.py), figures
+(test_figures.py), report (test_docs.py, the console script), phase-diagram (test_hardening.py),
+dsmc, md and fit (test_dsmc.py, test_md.py, test_inverse.py); segregation and campaign run end
+to end in this process (test_column.py, test_campaign.py). The refusals of a checkpoint stay
+beside their checkpoints (test_hardening.py, test_hardening2.py)."""
 
 import pytest
 from conftest import run_cli
@@ -34,8 +38,9 @@ CASES = [
     (["coefficients", "--alpha", "0.8", "--mass-ratio", "1e300"], "mass_ratio must be in"),
     (["coefficients", "--alpha", "0.8", "--lam", "1e200"], "lam must be in"),
     (["coefficients", "--alpha", "0.8", "--sonine", "9"], "too high for the quadrature"),
-    # figures
+    # figures, report
     (["figures", "--only", "fig9"], "unknown figure label"),
+    (["report", "--figures", "{tmp}/none"], "is not a folder"),
     # phase-diagram
     ([*PHASE, W, "10:0.2:12", M, "0.05:20:10"], "inverted"),
     ([*PHASE, W, "0.2:5:1", M, "0.05:20:10"], "N >= 2"),

@@ -20,10 +20,17 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "benchmarks/README.md"]
 
 
-def test_validation_tables_are_generated_from_the_figure_csvs():
-    """docs/validation.md is exactly what ``jaxgran report`` makes of figures/*.csv."""
+def test_validation_tables_are_generated_from_the_figure_csvs(tmp_path):
+    """docs/validation.md is exactly what ``jaxgran report`` makes of figures/*.csv (the
+    command's one real process: the installed console script where there is one)."""
+    script = pathlib.Path(sys.executable).with_name("jaxgran")
+    command = [str(script)] if script.is_file() else [sys.executable, "-m", "jaxgran"]
+    out = tmp_path / "validation.md"
+    done = subprocess.run([*command, "report", "--figures", str(ROOT / "figures"), "--out",
+                           str(out)], capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0 and done.stdout.strip() == str(out), done.stderr
     committed = (ROOT / "docs" / "validation.md").read_text()
-    assert committed == validation_markdown(ROOT / "figures"), (
+    assert committed == out.read_text() == validation_markdown(ROOT / "figures"), (
         "docs/validation.md is stale: run `jaxgran report`"
     )
 
