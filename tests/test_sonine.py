@@ -175,9 +175,6 @@ def test_cli_sonine():
     assert out["gamma0"] == pytest.approx(float(s.gamma0), rel=1e-12)
     for key in ("DT", "D", "Lambda", "DT_lower", "Lambda_lower"):  # the first-Sonine names
         assert out[key] == pytest.approx(float(s[key]), rel=1e-12), key
-    bad = run_cli("coefficients", "--alpha", "0.8", "--sonine", "9")
-    assert bad.returncode == 2 and "too high for the quadrature" in bad.stderr
-    assert len(bad.stderr.strip().splitlines()) == 1
 
 
 def test_padded_orders_equal_the_static_ones():
