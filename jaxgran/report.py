@@ -178,7 +178,7 @@ def _segregation(rows):
 def _boundary_shift(rows):
     """Per segregation diagram: how the converged Λ = 0 boundary moved from first Sonine's."""
     head = ["figure", "series", "α", "α0", "φ", "λ", "g*", "verdict flipped",
-            "ω where μ moved > 10%", "largest paired μ shift", "settled at K"]  # fmt: skip
+            "ω where μ moved > 10%", "largest μ shift", "settled at K"]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         line = [f"{r['label']}({r['panel']})", r["series"].replace("$", "").replace("\\", ""),
@@ -189,10 +189,13 @@ def _boundary_shift(rows):
     return lines + [
         "",
         f"Sonine order K = {int(rows[0]['K'])} (P = P0 = K, the gas's own response in) on a "
-        "40 × 40 grid, ω ∈ [0.1, 10], μ ∈ [0.01, 100]; a boundary moved at an ω where a "
-        "crossing of either theory has no partner of the other within 10% in μ; the paired "
-        "shift is the largest |μ_K/μ_1 − 1| of those within it; settled: the share of "
-        "converged marginal points whose Λ moved < 1% of its scale from K − 1.",
+        "40 × 40 grid, ω ∈ [0.1, 10], μ ∈ [0.01, 100]. Verdict flipped: the share of the grid "
+        "nodes, where first Sonine's relaxation gaps are positive, at which the sign of Λ "
+        "differs. At each ω every zero of the converged Λ is set against the nearest "
+        "first-Sonine zero (poles left out): the boundary moved where that μ shift exceeds 10% "
+        "or the two have different numbers of zeros; the largest shift is the largest "
+        "|μ_K/μ_1 − 1|. Settled: the share of converged marginal points whose Λ moved by < 1% "
+        "of its scale from K − 1.",
     ]
 
 

@@ -26,10 +26,11 @@ def test_validation_tables_are_generated_from_the_figure_csvs(tmp_path):
     command's one real process: the installed console script where there is one)."""
     script = pathlib.Path(sys.executable).with_name("jaxgran")
     command = [str(script)] if script.is_file() else [sys.executable, "-m", "jaxgran"]
-    out = tmp_path / "validation.md"
+    out, results = tmp_path / "validation.md", tmp_path / "results.md"
     done = subprocess.run([*command, "report", "--figures", str(ROOT / "figures"), "--out",
-                           str(out)], capture_output=True, text=True)  # fmt: skip
-    assert done.returncode == 0 and done.stdout.strip() == str(out), done.stderr
+                           str(out), "--results", str(results)], capture_output=True,
+                          text=True)  # fmt: skip
+    assert done.returncode == 0 and done.stdout.split() == [str(out), str(results)], done.stderr
     committed = (ROOT / "docs" / "validation.md").read_text()
     assert committed == out.read_text() == validation_markdown(ROOT / "figures"), (
         "docs/validation.md is stale: run `jaxgran report`"

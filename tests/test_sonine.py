@@ -126,10 +126,13 @@ def test_bad_input():
 
 
 def test_solution_is_a_mapping_and_flags_batches():
-    unsettled = sonine.solve(jg.Params(alpha=0.5, mass_ratio=0.01, lam=10.0), 2)
-    fine = sonine.solve(jg.Params(alpha=0.95, mass_ratio=4.0), 2)
+    unsettled = sonine.solve(jg.Params(alpha=0.5, mass_ratio=0.01, lam=10.0), 2, transport=False)
+    fine = sonine.solve(jg.Params(alpha=0.95, mass_ratio=4.0), 2, transport=False)
     assert unsettled["D0"] == unsettled.D0 and list(unsettled)[:3] == ["delta_star", "a", "gamma0"]
-    assert set(dict(fine)) == set(sonine.Solution.descriptions()) and "P" not in fine
+    transport = {"DT", "D", "Lambda", "DT_lower", "D_lower", "Lambda_lower", "transport_settled"}
+    assert set(dict(fine)) == set(sonine.Solution.descriptions()) - transport and "P" not in fine
+    with pytest.raises(KeyError, match="not computed"):
+        fine["DT"]
     assert [1] not in fine and "D0" in fine
     batch = jax.tree_util.tree_map(lambda *x: np.stack(x), unsettled, fine, fine)
     (flag,) = batch.flags
