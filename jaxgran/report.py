@@ -243,12 +243,16 @@ def _table(table, rows, path):
         raise ValueError(f"{path}: its rows do not make the table ({err})") from None
 
 
-def write_validation(folder="figures", out="docs/validation.md") -> str:
-    """Write :func:`validation_markdown` to ``out`` (atomically); returns ``out``."""
-    text = validation_markdown(folder)
+def write_page(text, out) -> str:
+    """Write the page ``text`` to ``out`` (atomically, its folder made); returns ``out``."""
     parent = os.path.dirname(out)
     if parent:
         os.makedirs(parent, exist_ok=True)
     with atomic(out) as fh:
         fh.write(text)
     return out
+
+
+def write_validation(folder="figures", out="docs/validation.md") -> str:
+    """Write :func:`validation_markdown` to ``out`` (atomically); returns ``out``."""
+    return write_page(validation_markdown(folder), out)

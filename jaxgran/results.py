@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import os
 
-from ._io import atomic
-from .report import _g, _table, csv_rows, read_row
+from .report import _g, _table, csv_rows, read_row, write_page
 
 __all__ = ["results_markdown", "write_results"]
 
@@ -284,10 +283,4 @@ def results_markdown(folder="figures") -> str:
 
 def write_results(folder="figures", out="docs/results.md") -> str:
     """Write :func:`results_markdown` to ``out`` (atomically); returns ``out``."""
-    text = results_markdown(folder)
-    parent = os.path.dirname(out)
-    if parent:
-        os.makedirs(parent, exist_ok=True)
-    with atomic(out) as fh:
-        fh.write(text)
-    return out
+    return write_page(results_markdown(folder), out)
