@@ -109,11 +109,12 @@ def _refine_converged(base, a, b, fa, fb, log, K, tol, steps=40):
     Illinois variant of regula falsi from the grid's values fa, fb of opposite signs: each
     step one batched call of :func:`_converged` on the segments not yet at |Λ| < tol, so one
     program serves the grid and the refinement. A sign change through a pole never gets
-    there; its bracket shrinks onto the pole."""
+    there; its bracket shrinks onto the pole. Returns the points, Λ there and Λ's scale
+    (for ``settled``)."""
     lo, hi = np.zeros(len(a)), np.ones(len(a))
     flo, fhi = fa.astype(float), fb.astype(float)
     t = flo / (flo - fhi)
-    ft, at = np.full(len(a), np.inf), t.copy()
+    ft, at, scale = np.full(len(a), np.inf), t.copy(), np.zeros(len(a))
     last = np.zeros(len(a), int)  # the end kept last time: +1 lo, −1 hi (Illinois halving)
     for _ in range(steps):
         todo = (np.abs(ft) >= tol) & (hi - lo > 1e-14)
@@ -121,7 +122,8 @@ def _refine_converged(base, a, b, fa, fb, log, K, tol, steps=40):
             break
         x = a[todo] + t[todo, None] * (b[todo] - a[todo])
         x = np.exp(x) if log else x
-        ft[todo], at[todo] = _converged_at(base, x[:, 0], x[:, 1], K)[0], t[todo]
+        ft[todo], scale[todo] = _converged_at(base, x[:, 0], x[:, 1], K)
+        at[todo] = t[todo]
         left = todo & (np.sign(ft) == np.sign(flo))  # the zero lies in (t, hi)
         right = todo & ~left
         lo[left], flo[left] = t[left], ft[left]
@@ -131,7 +133,7 @@ def _refine_converged(base, a, b, fa, fb, log, K, tol, steps=40):
         last[left], last[right] = 1, -1
         t[todo] = np.clip(lo - flo * (hi - lo) / (fhi - flo), lo, hi)[todo]
     x = a + at[:, None] * (b - a)
-    return (np.exp(x) if log else x), ft
+    return (np.exp(x) if log else x), ft, scale
 
 
 ARTEFACT_POINTS = 16
@@ -195,6 +197,8 @@ def phase_diagram(
         return PhaseDiagram(grid, empty, log, K)
     ends = np.asarray(ends)
     a, b = ends[:, 0:2], ends[:, 2:4]
+    if tol is None:
+        tol = 1e-8 if L.dtype == np.float64 else 1e-4
     if K is None:
         n = len(ends)
         pad = np.arange(max(64, 1 << (n - 1).bit_length())) % n  # padded: few compilations
@@ -202,14 +206,10 @@ def phase_diagram(
             xs, lam, gap = _refine(base, *(jnp.asarray(e[pad]) for e in (a, b, ends[:, 4])), log)
         xs, lam, gap = np.asarray(xs)[:n], np.asarray(lam)[:n], np.asarray(gap)[:n]
     else:
-        if tol is None:
-            tol = 1e-8 if L.dtype == np.float64 else 1e-4
-        xs, lam = _refine_converged(base, a, b, ends[:, 5], ends[:, 6], log, K, tol)
+        xs, lam, scale = _refine_converged(base, a, b, ends[:, 5], ends[:, 6], log, K, tol)
         with unchecked():
             gaps = jax.vmap(lambda w, m: relaxation_gaps(base.replace(size_ratio=w, mass_ratio=m)))
             gap = np.minimum(*map(np.asarray, gaps(jnp.asarray(xs[:, 0]), jnp.asarray(xs[:, 1]))))
-    if tol is None:
-        tol = 1e-8 if lam.dtype == np.float64 else 1e-4
     marginal = pd.DataFrame(
         dict(
             branch=[r[0] for r in rows],
@@ -225,9 +225,8 @@ def phase_diagram(
     inside = marginal.groupby("branch").breakdown.transform("all")
     marginal["artefact"] = (size < ARTEFACT_POINTS) & inside
     if K is not None:  # Λ one order lower at the same points, against Λ's scale at order K
-        scale = _converged_at(base, xs[:, 0], xs[:, 1], K)[1]
         low = _converged_at(base, xs[:, 0], xs[:, 1], K - 1)[0] if K > 1 else lam
-        marginal["settled"] = np.abs(lam - low) < SETTLED * np.maximum(scale, np.abs(lam))
+        marginal["settled"] = np.abs(lam - low) < SETTLED * scale  # scale ≥ |Λ| already
     return PhaseDiagram(grid, marginal, log, K)
 
 
