@@ -8,7 +8,6 @@ every expression of the paper as a pure, differentiable ``jax.numpy`` function o
 """
 
 import importlib
-import sys
 
 from . import (
     checks,
@@ -72,8 +71,6 @@ from .transport import (
 
 __version__ = "0.1.0"
 
-msd = diffusion_regimes  # its old name: ``jaxgran.msd`` and ``import jaxgran.msd`` still work
-sys.modules[f"{__name__}.msd"] = diffusion_regimes
 
 # Loaded on first use, so that ``import jaxgran`` stays light: these pull in xarray, pandas,
 # contourpy, optax, matplotlib or Dask (name -> module that defines it).
@@ -95,6 +92,8 @@ _LAZY = {
 
 
 def __getattr__(name):
+    if name == "msd":  # the old name of diffusion_regimes (jaxgran/msd.py warns)
+        return importlib.import_module(".msd", __name__)
     if name not in _LAZY:
         raise AttributeError(f"module 'jaxgran' has no attribute {name!r}")
     module = importlib.import_module(f".{_LAZY[name]}", __name__)
@@ -147,7 +146,6 @@ __all__ = [
     "KEYS",
     "md",
     "sim",
-    "msd",
     "mu0_excess",
     "nu_D",
     "Params",

@@ -6,7 +6,8 @@ within one), ``curves`` of shape (groups, lags), as :func:`jaxgran.dsmc.measure`
 :func:`jaxgran.md.measure` return it (``msd_groups``, on the lag times ``lags``); errors are
 standard errors over the groups, so they include the run-to-run spread. d = 2.
 
-Formerly ``jaxgran.msd``, a name that the variable ``msd`` shadowed; it still imports.
+Formerly ``jaxgran.msd``, a name that the variable ``msd`` shadowed; it still imports, with a
+``DeprecationWarning``.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ curves with known slopes."""
 import numpy as np
 import pytest
 
-from jaxgran import msd
+from jaxgran import diffusion_regimes as msd
 
 
 def _curves(t, slopes, t_break, groups=32, noise=0.01, seed=0):
@@ -45,12 +45,18 @@ def test_bad_windows():
 
 def test_the_figures_windows_and_the_old_name():
     """fig.MSD's test (2τ–10τ against the last 80% of the lags) and the tracer's D of a result;
-    ``jaxgran.msd`` is ``jaxgran.diffusion_regimes``, its new name."""
-    import jaxgran.msd
+    ``jaxgran.msd``, the old name of ``jaxgran.diffusion_regimes``, warns and gives its
+    functions."""
+    import sys
 
-    from jaxgran import diffusion_regimes, statistics
+    import jaxgran
+    from jaxgran import statistics
 
-    assert jaxgran.msd is msd is diffusion_regimes
+    sys.modules.pop("jaxgran.msd", None)
+    vars(jaxgran).pop("msd", None)
+    with pytest.warns(DeprecationWarning, match="jaxgran.diffusion_regimes"):
+        old = jaxgran.msd
+    assert old.two_regimes is msd.two_regimes and old.__all__ == msd.__all__
     t = np.geomspace(0.1, 300.0, 60)
     assert msd.regime_windows(t, 1.0) == ((2.0, 10.0), (0.2 * t[-1], t[-1]))
     curves = _curves(t, (0.6, 0.45), 10.0)
