@@ -230,54 +230,50 @@ def results_markdown(folder="figures") -> str:
             "Enskog value at α = 1 by its Sonine correction and, for the MD, the correlated "
             "motion of the dense gas.\n\n" + _table(_elastic, rows, path("fig.simcaseIII"))
         )
-    if "fig.simcaseIII" in rows:
-        parts.append(
-            "## Case III: the density effect\n\nFrom `figures/fig.simcaseIII.csv` (one "
-            "λ = 4 tracer in 4000 disks, the paper's set-up).\n\n"
-            + _table(_case_three, rows["fig.simcaseIII"], path("fig.simcaseIII"))
-            + _images(folder, "fig.simcaseIII")
-        )
+
+    def section(label, title, text, table):
+        if label in rows:
+            parts.append(
+                f"## {title}\n\nFrom `figures/{label}.csv`{text}\n\n"
+                + _table(table, rows[label], path(label))
+                + _images(folder, label)
+            )
+
+    section("fig.simcaseIII", "Case III: the density effect",
+            " (one λ = 4 tracer in 4000 disks, the paper's set-up).", _case_three)  # fmt: skip
     for label, who in (("fig.MSD", "MD"), ("fig.MSD_dsmc", "DSMC")):
         if label in rows:
-            some = rows[label]
-            tau = float(mean_free_time(solid_fraction(some[0]["n_sigma2"])))
-            parts.append(
-                f"## Two diffusive regimes? {label} ({who})\n\nFrom `figures/{label}.csv` "
-                f"(λ = {_g(some[0]['lam'])}, nσ² = {_g(some[0]['n_sigma2'])}): the final D "
+            first = rows[label][0]
+            tau = float(mean_free_time(solid_fraction(first["n_sigma2"])))
+            section(
+                label,
+                f"Two diffusive regimes? {label} ({who})",
+                f" (λ = {_g(first['lam'])}, nσ² = {_g(first['n_sigma2'])}): the final D "
                 "(simulation units), the test of `jaxgran.diffusion_regimes.two_regimes` "
                 "(a transient D distinct from the final one beyond 3σ; z > 0 when the "
                 "transient D is larger, the paper's order), and the largest local slope "
                 "¼ d⟨Δr²⟩/dt up to 10τ (its error that of the slope only) and when it is "
-                "reached.\n\n"
-                + _table(lambda rs, tau=tau: _msd(rs, tau), some, path(label))
-                + _images(folder, label)
+                "reached.",
+                lambda rs, tau=tau: _msd(rs, tau),
             )
-    if "fig.MSD_size" in rows:
-        parts.append(
-            "## Box size and tracer number (fig.MSD_size)\n\nFrom "
-            "`figures/fig.MSD_size.csv` (α = 0.2, λ = 4, nσ² = 0.4).\n\n"
-            + _table(_msd_size, rows["fig.MSD_size"], path("fig.MSD_size"))
-            + _images(folder, "fig.MSD_size")
-        )
-    if "fig.cloud" in rows:
-        parts.append(
-            "## The tracer's cloud (fig.cloud)\n\nFrom `figures/fig.cloud.csv`, fig.MSD's "
-            "runs: the gas's density and temperature profiles around the tracer and around a "
-            "gas particle, and the tracer's excess over the gas particle's averaged over "
-            "1σ–3σ.\n\n"
-            + _table(_cloud, rows["fig.cloud"], path("fig.cloud"))
-            + _images(folder, "fig.cloud")
-        )
-    if "fig.segregation" in rows:
-        parts.append(
-            "## Segregation in gravity (fig.segregation)\n\nFrom "
-            "`figures/fig.segregation.csv`: the tracers' slope s = d ln n0/d ln n against first "
-            "Sonine and the converged theory (both with the run's own T gradient) and "
-            "equilibrium's μξ − φ∂(μ0^ex/T)/∂φ (exact for elastic disks); the runs one by one "
-            "are in [validation.md](validation.md).\n\n"
-            + _table(_segregation, rows["fig.segregation"], path("fig.segregation"))
-            + _images(folder, "fig.segregation")
-        )
+    section("fig.MSD_size", "Box size and tracer number (fig.MSD_size)",
+            " (α = 0.2, λ = 4, nσ² = 0.4).", _msd_size)  # fmt: skip
+    section(
+        "fig.cloud",
+        "The tracer's cloud (fig.cloud)",
+        ", fig.MSD's runs: the gas's density and temperature profiles around the tracer and "
+        "around a gas particle, and the tracer's excess over the gas particle's averaged over "
+        "1σ–3σ.",
+        _cloud,
+    )
+    section(
+        "fig.segregation",
+        "Segregation in gravity (fig.segregation)",
+        ": the tracers' slope s = d ln n0/d ln n against first Sonine and the converged theory "
+        "(both with the run's own T gradient) and equilibrium's μξ − φ∂(μ0^ex/T)/∂φ (exact for "
+        "elastic disks); the runs one by one are in [validation.md](validation.md).",
+        _segregation,
+    )
     return "\n\n".join(parts) + "\n"
 
 

@@ -15,24 +15,22 @@ import os
 import sys
 
 
-def _workers(text):
+def _count(what, least, text):
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of workers, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"at least one worker, got {n}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if n < least:
+        raise argparse.ArgumentTypeError(f"{what} must be >= {least}, got {n}")
     return n
+
+
+def _workers(text):
+    return _count("a number of workers", 1, text)
 
 
 def _order(text):
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a Sonine order, got {text!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"the Sonine order is >= 0, got {n}")
-    return n
+    return _count("a Sonine order", 0, text)
 
 
 def add_arguments(parser):

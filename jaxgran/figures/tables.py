@@ -37,41 +37,37 @@ def save_png(fig, path, dpi=120):
 
 
 def _curve_rows(label, panel, series, p, quantity, raw, value, method="first_sonine"):
+    which = dict(label=label, panel=panel, series=series, method=method)
     return [
-        dict(
-            label=label,
-            panel=panel,
-            series=series,
-            method=method,
+        {
+            **which,
             **{f: float(np.asarray(getattr(p, f))[i]) for f in PARAM_COLUMNS},
-            quantity=quantity,
-            raw=raw[i],
-            value=value[i],
-        )
+            "quantity": quantity,
+            "raw": raw[i],
+            "value": value[i],
+        }
         for i in range(raw.size)
     ]
 
 
 def _marginal_rows(label, panel, series, base, marginal, method):
+    which = dict(label=label, panel=panel, series=series, method=method)
     fixed = {
         f: float(getattr(base, f)) for f in PARAM_COLUMNS if f not in ("size_ratio", "mass_ratio")
     }
     return [
-        dict(
-            label=label,
-            panel=panel,
-            series=series,
-            method=method,
-            branch=int(r.branch),
+        {
+            **which,
+            "branch": int(r.branch),
             **fixed,
-            size_ratio=r.size_ratio,
-            mass_ratio=r.mass_ratio,
-            Lambda=r.Lambda,
-            converged=bool(r.converged),
-            breakdown=bool(r.breakdown),
-            artefact=bool(r.artefact),
-            settled=bool(r.settled) if hasattr(r, "settled") else None,  # converged only
-        )
+            "size_ratio": r.size_ratio,
+            "mass_ratio": r.mass_ratio,
+            "Lambda": r.Lambda,
+            "converged": bool(r.converged),
+            "breakdown": bool(r.breakdown),
+            "artefact": bool(r.artefact),
+            "settled": bool(r.settled) if hasattr(r, "settled") else None,  # converged only
+        }
         for r in marginal.itertuples()
     ]
 
