@@ -45,3 +45,8 @@ class Record(Mapping):
 
     def __len__(self):
         return sum(1 for _ in self)
+
+
+def static(**kw):
+    """A static field of a pytree dataclass (not a leaf, not a :class:`Record` key)."""
+    return field(metadata=dict(static=True), **kw)

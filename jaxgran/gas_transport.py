@@ -84,7 +84,7 @@ test functions,
 averaged over the component i. In c1 = (x + y)/√2, c2 = (y − x)/√2 (Jacobian 1, weight
 e^{−x²−y²}, g = √2 v0 x) and with σ̂ fixed to ê1 (each integrand, its vectors contracted, is a
 joint rotation invariant: a factor 2π), v1′ = v1 − qσ̂, v2′ = v2 + qσ̂, q = (1+α)x1/√2 + Δ*,
-it is −√(2π) E[…] with x1 on the Gauss rule of 2x e^{−x²} (:func:`jaxgran.sonine._half_line_rule`)
+it is −√(2π) E[…] with x1 on the Gauss rule of 2x e^{−x²} (``collision_moments._half_line_rule``)
 and y1, x2, y2 on Gauss–Hermite: exact, as every integrand is a polynomial. Degrees (in the
 reduced velocities): Λ (2K + 1) [trial] + (2K + 1) [test] + 2P [F(c2²)]; the 𝓚 sources
 (2K + 1) [Δψ_j] + 2P [F1] + (2P + 2) [s_T2]; Q_k 2 [Δu] + (2K + 1) + 2P; the bulk term
@@ -94,15 +94,24 @@ reduced velocities): Λ (2K + 1) [trial] + (2K + 1) [test] + 2P [F(c2²)]; the �
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
-from . import gas, sonine
+from . import gas, slow_manifold
 from ._autodiff import log_derivative
-from ._record import Record, entry
+from ._record import Record, entry, static
 from .checks import checked
+from .collision_moments import (
+    MAX_DEGREE,
+    _coefficients,
+    _gauss_rule,
+    _half_line_rule,
+    _laguerre,
+    _laguerre_rule,
+    _series,
+)
 from .params import Params
 
 __all__ = [
@@ -119,8 +128,8 @@ __all__ = [
 def _rule(degree: int, dtype):
     """Nodes (x1, y1, x2, y2) on a 4-D tensor grid and their weights (summing to 1), exact
     for polynomials of the given degree against 2x1 e^{−x1²} e^{−y1²−x2²−y2²}/π^{3/2}."""
-    x, wx = (jnp.asarray(v, dtype) for v in sonine._half_line_rule(degree))
-    y, wy = (jnp.asarray(v, dtype) for v in sonine._gauss_rule(degree))
+    x, wx = (jnp.asarray(v, dtype) for v in _half_line_rule(degree))
+    y, wy = (jnp.asarray(v, dtype) for v in _gauss_rule(degree))
     grids = jnp.meshgrid(x, y, y, y, indexing="ij")
     w = wx[:, None, None, None] * wy[:, None, None] * wy[:, None] * wy
     return [g.ravel() for g in grids], w.ravel()
@@ -131,11 +140,11 @@ class _GasPair:
     velocities (c1, c2, c1′, c2′), each a pair of components, σ̂ = ê1."""
 
     def __init__(self, alpha, delta_star, degree: int):
-        if degree > sonine.MAX_DEGREE:
+        if degree > MAX_DEGREE:
             raise ValueError(
                 f"Sonine orders too high for the quadrature: an integrand of degree {degree} > "
-                f"MAX_DEGREE = {sonine.MAX_DEGREE} (keep 4K + 2 + 2P and 2K + 4P + 4 "
-                f"≤ {sonine.MAX_DEGREE})"
+                f"MAX_DEGREE = {MAX_DEGREE} (keep 4K + 2 + 2P and 2K + 4P + 4 "
+                f"≤ {MAX_DEGREE})"
             )
         dtype = jnp.result_type(alpha, delta_star, 1.0)
         (x1, y1, x2, y2), self.weights = _rule(degree, dtype)
@@ -162,16 +171,16 @@ def cooling_rate(alpha, delta_star, a=()):
     this module's two-particle quadrature (the check of its normalization against
     Eq. 1.16 and :func:`jaxgran.sonine.cooling_rate`)."""
     dtype = jnp.result_type(alpha, delta_star, 1.0)
-    g = sonine._coefficients(a, dtype)
+    g = _coefficients(a, dtype)
     pair = _GasPair(alpha, delta_star, 2 + 4 * (g.shape[0] - 1))
-    F = sonine._series(g, _sq(pair.c1)) * sonine._series(g, _sq(pair.c2))
+    F = _series(g, _sq(pair.c1)) * _series(g, _sq(pair.c2))
     change = _sq(pair.c1p) + _sq(pair.c2p) - _sq(pair.c1) - _sq(pair.c2)
     return -0.5 * pair.mean(F * change)
 
 
 def _vector_sonine(c, K: int):
     """c_i L_k^{(1)}(c²) for k = 1..K: an array (K, 2, nodes)."""
-    L = sonine._laguerre(_sq(c), K, 1.0)[1:]
+    L = _laguerre(_sq(c), K, 1.0)[1:]
     return jnp.stack([L * c[0], L * c[1]], axis=1)
 
 
@@ -181,10 +190,10 @@ def heat_matrix(alpha, delta_star, a=(), K: int = 1):
     dilute gas (with f^(0) of Sonine coefficients a) on the vector Sonine polynomials
     V L_k^{(1)}(c²), in units of n v0² ν (module docstring). Symmetric for a Maxwellian."""
     dtype = jnp.result_type(alpha, delta_star, 1.0)
-    g = sonine._coefficients(a, dtype)
+    g = _coefficients(a, dtype)
     P = g.shape[0] - 1
     pair = _GasPair(alpha, delta_star, 2 * (2 * K + 1) + 2 * P)
-    trial = _vector_sonine(pair.c1, K) * sonine._series(g, _sq(pair.c2))
+    trial = _vector_sonine(pair.c1, K) * _series(g, _sq(pair.c2))
     test = (
         _vector_sonine(pair.c1p, K)
         + _vector_sonine(pair.c2p, K)
@@ -197,17 +206,17 @@ def heat_matrix(alpha, delta_star, a=(), K: int = 1):
 
 def _series_pair(a, da, dtype):
     """Sonine coefficients of F = f^(0)/f_M, (1, 0, a2, …), and of Σ_p (T∂_T a_p) S_p."""
-    g = sonine._coefficients(a, dtype)
-    t = sonine._coefficients(-0.5 * jnp.asarray(da, dtype), dtype).at[0].set(0.0)
+    g = _coefficients(a, dtype)
+    t = _coefficients(-0.5 * jnp.asarray(da, dtype), dtype).at[0].set(0.0)
     return g, t
 
 
 def _shape(g, t, u):
     """F, F′ = dF/du and s_T = T∂_T f^(0)/f_M = (u − 1)F − uF′ + Σ_p (T∂_T a_p) S_p at u = c²
     (T∂_T f_M = (c² − 1) f_M in d = 2, T∂_T c² = −c², S_p′ = −L_{p−1}^{(1)})."""
-    F = sonine._series(g, u)
-    dF = -sonine._series(g[1:], u, 1.0) if g.shape[0] > 1 else jnp.zeros_like(u)
-    return F, dF, (u - 1) * F - u * dF + sonine._series(t, u)
+    F = _series(g, u)
+    dF = -_series(g[1:], u, 1.0) if g.shape[0] > 1 else jnp.zeros_like(u)
+    return F, dF, (u - 1) * F - u * dF + _series(t, u)
 
 
 def _sources(a, da, K: int, dtype, dp_dT=1.0, dp_dn=1.0):
@@ -216,9 +225,9 @@ def _sources(a, da, K: int, dtype, dp_dT=1.0, dp_dn=1.0):
     ``dp_dT``, ``dp_dn``; at φ = 0 both are 1)."""
     g, t = _series_pair(a, da, dtype)
     P = g.shape[0] - 1
-    u, w = (jnp.asarray(v, dtype) for v in sonine._laguerre_rule((K + P + 1) // 2 + 1, 1.0))
+    u, w = (jnp.asarray(v, dtype) for v in _laguerre_rule((K + P + 1) // 2 + 1, 1.0))
     F, dF, s_T = _shape(g, t, u)
-    test = sonine._laguerre(u, K, 1.0)[1:]
+    test = _laguerre(u, K, 1.0)[1:]
     temperature = dp_dT * (F - dF) - s_T
     density = (dp_dn - 1.0) * F - dp_dn * dF
     return 0.5 * test @ (w * temperature), 0.5 * test @ (w * density)
@@ -237,9 +246,9 @@ def transfer_moments(alpha, delta_star, a=(), da=(), K: int = 1):
     (u1, u2, u1p) = (_sq(pair.c1), _sq(pair.c2), _sq(pair.c1p))
     F1, _, s1 = _shape(g, t, u1)
     F2, _, s2 = _shape(g, t, u2)
-    dpsi = pair.c1p[0] * sonine._laguerre(u1p, K, 1.0) - pair.c1[0] * sonine._laguerre(u1, K, 1.0)
+    dpsi = pair.c1p[0] * _laguerre(u1p, K, 1.0) - pair.c1[0] * _laguerre(u1, K, 1.0)
     du = u1p - u1
-    L1, L2 = sonine._laguerre(u1, K, 1.0)[1:], sonine._laguerre(u2, K, 1.0)[1:]
+    L1, L2 = _laguerre(u1, K, 1.0)[1:], _laguerre(u2, K, 1.0)[1:]
     flux = pair.mean(du * (pair.c2[0] * L2 * F1 + pair.c1[0] * L1 * F2))
     bulk = pair.mean(du * (F1 * s2 - s1 * F2))
     root = math.sqrt(2.0 * math.pi)
@@ -290,10 +299,6 @@ def _response(alpha, phi, m, K: int, pressure: str = "paper"):
     return coef_T, coef_n, (matrix, rate, source_T, flux, bulk)
 
 
-def _static(**kw):
-    return field(metadata=dict(static=True), **kw)
-
-
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class HeatFlux(Record):
@@ -308,8 +313,8 @@ class HeatFlux(Record):
     coefficients_T: jax.Array = entry("α_k", "the K Sonine coefficients of 𝓐 (units 1/ν)")
     coefficients_n: jax.Array = entry("α_k^𝓒", "the K Sonine coefficients of 𝓒")
     kappa_1: jax.Array = entry("κ*[1]", "κ* at K = 1 with the same f^(0)")
-    K: int = _static()
-    P: int = _static()
+    K: int = static()
+    P: int = static()
 
 
 @checked(compiled=True, static_argnames=("K", "P", "pressure"))
@@ -325,7 +330,7 @@ def heat_flux(alpha, K: int = 4, P: int = 4, phi=0.0, pressure: str = "paper") -
     (1.502305, 0.500935)
     """
     p = Params(alpha=alpha, alpha0=alpha, phi=phi)
-    m = sonine.manifold(p, P, 1)
+    m = slow_manifold.manifold(p, P, 1)
     chi = gas.chi(phi)
     y = phi * chi
     coef_T, coef_n, (matrix, rate, source_T, flux, bulk) = _response(alpha, phi, m, K, pressure)

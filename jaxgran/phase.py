@@ -18,7 +18,8 @@ from .checks import check_params, unchecked
 from .explore import sweep
 from .params import Params
 from .segregation import thermal_diffusion_factor
-from .sonine import SETTLED, _order
+from .sonine import SETTLED
+from .steady_state import _order
 from .transport import relaxation_gaps
 
 MAX_ORDER = 6  # P = P0 = K = 6: the highest the quadrature rules hold (sonine.MAX_DEGREE)

@@ -47,7 +47,7 @@ in units of n0 v_t²,
 
 Λ_jk the tracer's diffusion matrix (:func:`jaxgran.sonine.diffusion_matrix`, Λ_00 = ν_D*),
 Δψ_j = c1₁′L_j^{(1)}(c1′²) − c1₁L_j^{(1)}(c1²) (the σ̂ = ê1 component; the other one, odd in
-c1₂ and in c2₂, averages out), E and t the rotated-pair mean of :class:`jaxgran.sonine._Pair`
+c1₂ and in c2₂, averages out), E and t the rotated-pair mean of ``collision_moments._Pair``
 (√θ = v_gas/v_t converts the reduced velocities), F and s_T the gas's F and T∂_T f^(0)/f_M
 (:mod:`jaxgran.gas_transport`). Then (Eqs. 3.3, 3.5 per ∇ln T, ∇ln n: j0 = −ρD_T∇ln T − m0D∇ln n)
 
@@ -67,16 +67,26 @@ S_j, C_j: K − 1 [L_j] + P0 + 1 [s0_T] in u.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import gas_transport, sonine, tracer
-from ._record import Record, entry
+from . import collision_moments, gas_transport, slow_manifold, sonine, tracer
+from ._record import Record, entry, static
 from .checks import checked
+from .collision_moments import (
+    _diffusion_source,
+    _laguerre,
+    _laguerre_rule,
+    _series,
+    _square_rule,
+    _tracer_pair,
+    diffusion_matrix,
+)
 from .params import Params
+from .steady_state import _order
 
 __all__ = ["Diffusion", "SETTLED", "diffusion", "moments"]
 
@@ -90,47 +100,47 @@ of its two terms, (|ξD_T*| + |(D0* + D*)(g* + p_T)|)/(ξD0*) ((|D0*| + |D*|)/(�
 
 def _slopes(c, dtype):
     """Sonine coefficients of −½ Σ_p (Δ*∂c_p/∂Δ*) S_p = Σ_p (T∂_T c_p) S_p (none for p < 2)."""
-    return sonine._coefficients(-0.5 * jnp.asarray(c, dtype), dtype).at[0].set(0.0)
+    return collision_moments._coefficients(-0.5 * jnp.asarray(c, dtype), dtype).at[0].set(0.0)
 
 
 def _streaming(m, theta, dp_dT, dp_dn, K: int, dtype):
     """S_j and C_j, j < K (module docstring): the streaming parts of 𝐀0 and 𝐂0 tested with
     V L_j^{(1)}(c0²), in units of n0 v_t²."""
-    f = sonine._coefficients(m.b, dtype)
+    f = collision_moments._coefficients(m.b, dtype)
     n = (K + f.shape[0] - 1) // 2 + 1  # degree (K − 1) + (P0 + 1) in u against u e^{−u}
-    u, w = (jnp.asarray(v, dtype) for v in sonine._laguerre_rule(n, 1.0))
-    F0 = sonine._series(f, u)
-    dF0 = -sonine._series(f[1:], u, 1.0) if f.shape[0] > 1 else jnp.zeros_like(u)
+    u, w = (jnp.asarray(v, dtype) for v in _laguerre_rule(n, 1.0))
+    F0 = _series(f, u)
+    dF0 = -_series(f[1:], u, 1.0) if f.shape[0] > 1 else jnp.zeros_like(u)
     tau = 1.0 - 0.5 * m.dgamma0 / m.gamma0
-    s0T = tau * ((u - 1.0) * F0 - u * dF0) + sonine._series(_slopes(m.db, dtype), u)
-    test = sonine._laguerre(u, K - 1, 1.0)
+    s0T = tau * ((u - 1.0) * F0 - u * dF0) + _series(_slopes(m.db, dtype), u)
+    test = _laguerre(u, K - 1, 1.0)
     pressure = test @ (w * (F0 - dF0))
     return test @ (w * s0T) - theta * dp_dT * pressure, -theta * dp_dn * pressure
 
 
 @checked(compiled=True, static_argnames=("K",))
-def moments(p: Params, m: sonine.Manifold, K: int = 1):
+def moments(p: Params, m: slow_manifold.Manifold, K: int = 1):
     """The collisional moments of the module docstring on the manifold ``m`` (orders
     ``m.P``, ``m.P0``): (T_j[f_M s_T], T_j[f_M F]) as an array (K, 2) and W_jk (K × K − 1),
     j < K, k = 1..K − 1."""
     dtype = jnp.result_type(m.delta_star, m.gamma0, 1.0)
-    f = sonine._coefficients(m.b, dtype)  # tracer F0
-    g = sonine._coefficients(m.a, dtype)  # gas F
+    f = collision_moments._coefficients(m.b, dtype)  # tracer F0
+    g = collision_moments._coefficients(m.a, dtype)  # gas F
     nF0, nF = f.shape[0] - 1, g.shape[0] - 1  # degrees in c² (0 for a Maxwellian)
     half = max(nF0 + K + nF + 1, nF0 + 2 * K - 1)  # (module docstring: degrees) / 2
-    pair = sonine._tracer_pair(p, m.gamma0, p.lam * m.delta_star, half)
-    z1, w1 = pair.rule(sonine._square_rule, nF0 + K - 1)  # c1₂²: F0, L_j
-    z2, w2 = pair.rule(sonine._square_rule, max(nF + 1, K - 1))  # c2₂²: s_T, L_k
+    pair = _tracer_pair(p, m.gamma0, p.lam * m.delta_star, half)
+    z1, w1 = pair.rule(_square_rule, nF0 + K - 1)  # c1₂²: F0, L_j
+    z2, w2 = pair.rule(_square_rule, max(nF + 1, K - 1))  # c2₂²: s_T, L_k
     a1, q, b1 = pair.a1, pair.q, pair.b1
     before, after = a1**2 + z1, (a1 - q) ** 2 + z1
-    L_before, L_after = sonine._laguerre(before, K - 1, 1.0), sonine._laguerre(after, K - 1, 1.0)
+    L_before, L_after = _laguerre(before, K - 1, 1.0), _laguerre(after, K - 1, 1.0)
     dpsi = (a1 - q) * L_after - a1 * L_before
-    tracer_part = dpsi * sonine._series(f, before)
+    tracer_part = dpsi * _series(f, before)
     u2 = b1**2 + z2
     _, t = gas_transport._series_pair(m.a, m.da, dtype)
     F, _, s_T = gas_transport._shape(g, t, u2)
     gas_scalar = jnp.stack([s_T, F])
-    gas_vector = b1 * sonine._laguerre(u2, K - 1, 1.0)[1:]
+    gas_vector = b1 * _laguerre(u2, K - 1, 1.0)[1:]
 
     def mean(gas_part):
         e = jnp.einsum("jxyz,z,kxyw,w,xy->jk", tracer_part, w1, gas_part, w2, pair.weights)
@@ -146,13 +156,13 @@ def moments(p: Params, m: sonine.Manifold, K: int = 1):
 def _coefficients(p: Params, K: int, P: int, P0: int, response: bool, pressure: str):
     """D0*, D_T*, D*, Λ and the Sonine coefficients (x, y, β) at orders (K, P, P0), with the
     largest HSS/manifold residual."""
-    m = sonine.manifold(p, P, P0)
+    m = slow_manifold.manifold(p, P, P0)
     dtype = m.delta_star.dtype
     d0 = p.lam * m.delta_star
     theta = p.mass_ratio / m.gamma0
     dp_dT, xi = gas_transport.pressure_derivatives(p.alpha, p.phi, m, pressure)
-    matrix = sonine.diffusion_matrix(p, m.gamma0, m.a, K, d0)
-    beta = jnp.linalg.solve(matrix, sonine._diffusion_source(m.b, K, dtype))
+    matrix = diffusion_matrix(p, m.gamma0, m.a, K, d0)
+    beta = jnp.linalg.solve(matrix, _diffusion_source(m.b, K, dtype))
     S, C = _streaming(m, theta, dp_dT, xi, K, dtype)
     transfer, W = moments(p, m, K)
     c_mu = tracer.dmu0_dphi(p.phi, p.size_ratio) / (
@@ -180,10 +190,6 @@ def _coefficients(p: Params, K: int, P: int, P0: int, response: bool, pressure: 
     return (D0, DT, D, lam), (x, y, beta), (m.residual, jnp.maximum(jnp.abs(lam), scale))
 
 
-def _static(**kw):
-    return field(metadata=dict(static=True), **kw)
-
-
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class Diffusion(Record):
@@ -206,9 +212,9 @@ class Diffusion(Record):
         "δ", "the largest change of D_T*, D*, Λ from one order lower (SETTLED)"
     )
     settled: jax.Array = entry("settled", f"δ < {SETTLED:.0%}")
-    K: int = _static()
-    P: int = _static()
-    P0: int = _static()
+    K: int = static()
+    P: int = static()
+    P0: int = static()
 
     @property
     def flags(self) -> list[str]:
@@ -249,9 +255,9 @@ def diffusion(
     leaves a residual (|D_T*| ~ 1e-4, |D* + D0*| ~ 0.3% of D0* at φ = 0.25, α = 0.5).
     ``jax.vmap`` maps it over a batched ``Params``; ``jax.grad`` differentiates it.
     """
-    K = sonine._order("K", K)
-    P = sonine._order("P", K if P is None else P)
-    P0 = sonine._order("P0", P if P0 is None else P0)
+    K = _order("K", K)
+    P = _order("P", K if P is None else P)
+    P0 = _order("P0", P if P0 is None else P0)
     if pressure not in gas_transport.PRESSURES:
         raise ValueError(f"pressure must be one of {gas_transport.PRESSURES}, got {pressure!r}")
     orders = (K, P, P0)

@@ -14,8 +14,8 @@ import pytest
 from scipy.special import eval_genlaguerre
 
 import jaxgran as jg
+from jaxgran import collision_moments, sonine
 from jaxgran import gas_transport as gt
-from jaxgran import sonine
 
 
 def test_quadrature_normalization_is_the_cooling_rate():
@@ -60,7 +60,7 @@ def _reference_matrix(d, K, alpha, delta_star):
     """A small independent implementation of the Maxwellian Λ_jk in d dimensions (NumPy,
     SciPy's Laguerre polynomials L^{(d/2)}, all 2d coordinates on tensor rules); normalized
     as the module's in d = 2."""
-    x, wx = sonine._half_line_rule(4 * K + 2)
+    x, wx = collision_moments._half_line_rule(4 * K + 2)
     y, wy = np.polynomial.hermite.hermgauss(2 * K + 2)
     axes, weights = [x] + [y] * (2 * d - 1), [wx] + [wy / np.sqrt(np.pi)] * (2 * d - 1)
     grid = np.meshgrid(*axes, indexing="ij")
@@ -102,7 +102,7 @@ def test_sources_with_a_non_maxwellian_hss():
     assert float(src_T[0]) == pytest.approx(float(1 + 2 * m.a[0] - 0.5 * m.da[0]), rel=1e-13)
     assert float(src_n[0]) == pytest.approx(float(m.a[0]), rel=1e-13)
     a, da = jnp.array([-0.08, 0.03, -0.01]), jnp.array([-0.03, 0.02, 0.01])
-    u, w = sonine._laguerre_rule(6, 1.0)  # ∫ u e^{−u} s(u) du of the ∇ln T source
+    u, w = collision_moments._laguerre_rule(6, 1.0)  # ∫ u e^{−u} s(u) du of the ∇ln T source
     F = 1 + sum(c * np.polynomial.laguerre.lagval(u, np.eye(5)[k]) for k, c in zip((2, 3, 4), a))
     dF = sum(c * np.polynomial.laguerre.lagval(u, np.polynomial.laguerre.lagder(np.eye(5)[k]))
              for k, c in zip((2, 3, 4), a))  # fmt: skip
@@ -246,7 +246,7 @@ def test_momentum_residual_with_a_non_maxwellian_hss():
     p_T = float(jg.gas.dp_dT(alpha, phi, m.delta_star))
     xi = float(jg.gas.dp_dn(alpha, phi, m.delta_star))
     g, t = gt._series_pair(m.a, m.da, jnp.float64)
-    u, w = sonine._laguerre_rule(6, 1.0)
+    u, w = collision_moments._laguerre_rule(6, 1.0)
     F, dF, s_T = gt._shape(g, t, jnp.asarray(u))
     src_T, src_n, _, _ = gt.transfer_moments(alpha, m.delta_star, m.a, m.da, 1)
     res_T = 0.5 * float(jnp.sum(w * (p_T * (F - dF) - s_T))) + 2 / math.pi * y * float(src_T[0])

@@ -12,7 +12,7 @@ import pytest
 from conftest import MIXTURES
 
 import jaxgran as jg
-from jaxgran import sonine
+from jaxgran import slow_manifold, sonine
 from jaxgran.sonine import Moments
 
 SPREAD = [
@@ -60,7 +60,7 @@ def _raw_moments(m: Moments):
 def _collisional_rates(p, m: Moments):
     """d⟨v^{2k}⟩/dτ from the collision moments alone: u^k = k! Σ_j (−1)^j C(k, j) L_j(u), so
     (1/nν) ∫ c^{2k} J = k! Σ_j (−1)^j C(k, j) R_j, times T^k (the units of _raw_moments)."""
-    (_, gas_rates), (_, tracer_rates) = sonine._collision_rates(p, m)
+    (_, gas_rates), (_, tracer_rates) = slow_manifold._collision_rates(p, m)
 
     def raw(temperature, rates):
         return jnp.stack(

@@ -12,8 +12,8 @@ import pytest
 from conftest import run_cli
 
 import jaxgran as jg
-from jaxgran import sonine
-from jaxgran.sonine import _half_line_rule, _split_rule
+from jaxgran import collision_moments, sonine
+from jaxgran.collision_moments import _half_line_rule, _split_rule
 
 POINTS = [
     jg.Params(alpha=0.7, alpha0=0.6, size_ratio=1.5, mass_ratio=2.0, phi=0.1, lam=2.0),
@@ -85,9 +85,11 @@ def test_rules_are_exact():
         exact = sum(c * math.gamma(k / 2 + 1) for k, c in enumerate(poly))
         assert np.sum(w * np.polyval(poly[::-1], x)) == pytest.approx(exact, rel=1e-13)
     p, g, f = POINTS[0], (1.0, 0.0, -0.08, 0.02), (1.0, 0.0, 0.1)
-    small = sonine._tracer_pair(p, 1.2, None, sonine._hss_degree(f, g, 3))
-    large = sonine._tracer_pair(p, 1.2, None, sonine._hss_degree(f, g, 3) + 4)
-    a, b = (sonine._hss_moments(x, jnp.array(f), jnp.array(g), 3) for x in (small, large))
+    small = collision_moments._tracer_pair(p, 1.2, None, collision_moments._hss_degree(f, g, 3))
+    large = collision_moments._tracer_pair(p, 1.2, None, collision_moments._hss_degree(f, g, 3) + 4)
+    a, b = (
+        collision_moments._hss_moments(x, jnp.array(f), jnp.array(g), 3) for x in (small, large)
+    )
     assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
 
 
