@@ -4,9 +4,9 @@ them in sync by hand, and a compiled :func:`row` that takes one replica's views 
 
 numba compiles attribute names into indices and keeps them in its cache, which it checks
 against the engine's source file only: a change of the state's fields recompiles once the
-namedtuple's types change (a new field, another dtype or rank), and ``numba_engine.py``'s
-cache should be cleared (``__pycache__/*.nb[ic]``) after any other change, e.g. two fields of
-the same kind swapped."""
+namedtuple's types change (a new field, another dtype or rank), and the engines' caches
+should be cleared (``__pycache__/*.nb[ic]`` beside ``numba_engine.py``, and the MD's
+``numba_events.py``) after any other change, e.g. two fields of the same kind swapped."""
 
 from __future__ import annotations
 

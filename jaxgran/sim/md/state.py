@@ -14,8 +14,15 @@ from ... import gas, tracer
 from ...checks import check_params, require
 from ...params import Params
 from ..observables import MSD, VACF, LagGrid, Sums, default_groups, log_lags, mean_free_time
-from .geometry import drift, fall, image
+from .disks import min_gap, per_particle, positions, radii, wall_gap
 from .kernels import COLLISION, CROSS_X, CROSS_Y, WALL, predict
+from .profiles import COLUMN_FIELDS, Cloud, Column
+
+__all__ = [
+    "COLUMN_FIELDS", "Cloud", "Column", "Config", "Events", "Health", "Model", "Particles", "State",
+    "T_HSS", "Tally", "box_sides", "check_state", "cloud_centres", "fresh", "from_positions",
+    "init", "make_config", "min_gap", "model", "per_particle", "positions", "radii", "wall_gap",
+]  # fmt: skip
 
 T_HSS = 0.5  # the predicted HSS temperature in the simulation's units (σ = m = 1, v0 = 1)
 
@@ -124,65 +131,6 @@ class Health:
 
     overflow: jax.Array
     stalls: jax.Array
-
-
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
-class Cloud:
-    """Radial profiles of the gas around the centres of two kinds, 0: the tracers, 1: the
-    reference gas particles (:attr:`Config.cloud_centres`), summed over the centres of each
-    kind and over the samples taken (one per time origin): gas particles at a distance in bin
-    k, [k w, (k+1) w) with w = :attr:`Config.cloud_width` (minimum image), and their Σ v²."""
-
-    samples: jax.Array
-    counts: jax.Array  # (2, cloud_bins)
-    v2: jax.Array  # (2, cloud_bins)
-
-    @classmethod
-    def empty(cls, config: Config, dtype=None) -> Cloud:
-        zeros = jnp.zeros((2, config.cloud_bins), dtype)
-        return cls(jnp.zeros((), dtype), zeros, zeros)
-
-    def record(self, tick, histogram, config: Config) -> Cloud:
-        """Add ``histogram`` (2 kinds, 2: counts and Σ v², bins) if ``tick`` starts a time
-        origin (both engines compute it only then)."""
-        on = config.is_origin(tick).astype(self.counts.dtype)
-        return Cloud(self.samples + on, self.counts + on * histogram[:, 0],
-                     self.v2 + on * histogram[:, 1])  # fmt: skip
-
-
-COLUMN_FIELDS = ("n", "n0", "v2", "v2_0", "v4")  # the rows of a Column histogram
-
-
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
-class Column:
-    """Profiles in y between walls (``Config.walls``): in each of ``column_bins`` bins of
-    height L/column_bins, the gas and tracer particles, their Σ v² and the gas's Σ v⁴
-    (:data:`COLUMN_FIELDS`), summed over the samples in ``column_blocks`` consecutive blocks
-    of ``length`` samples each, for errors from blocks in time. Fixed memory whatever the run
-    length: when the blocks are full, neighbours merge in pairs and ``length`` doubles
-    (blocks 0 … ⌊samples/length⌋ − 1 are full, the next one partly)."""
-
-    length: jax.Array  # samples per block
-    samples: jax.Array
-    sums: jax.Array  # (column_blocks, 5, column_bins)
-
-    @classmethod
-    def empty(cls, config: Config, dtype=None) -> Column:
-        shape = (config.column_blocks, len(COLUMN_FIELDS), config.column_bins)
-        return cls(jnp.ones((), jnp.int32), jnp.zeros((), jnp.int32), jnp.zeros(shape, dtype))
-
-    def record(self, histogram) -> Column:
-        """Add the histogram of one sample (5, column_bins) to its block."""
-        K = self.sums.shape[0]
-        full = self.samples // self.length >= K
-        merged = self.sums.reshape(K // 2, 2, *self.sums.shape[1:]).sum(axis=1)
-        merged = jnp.concatenate([merged, jnp.zeros_like(merged)])
-        length = jnp.where(full, 2 * self.length, self.length)
-        sums = jnp.where(full, merged, self.sums)
-        sums = sums.at[self.samples // length].add(histogram)
-        return Column(length, self.samples + 1, sums)
 
 
 def cloud_centres(config: Config):
@@ -487,21 +435,6 @@ def _build(m: Model, config: Config, r, v) -> State:
     return fresh(s, config)
 
 
-def per_particle(s: State):
-    """Per-particle arrays (r, v, t_ref): positions (P, 2) in the box frame at the particles'
-    own times t_ref (P,), velocities (P, 2); gas first, then the tracers."""
-    p = s.particles
-    rows = p.slots[p.cell, jnp.minimum(p.slot, p.members.shape[-1] - 1)]
-    return rows[:, :2], rows[:, 2:4], rows[:, 4]
-
-
-def positions(s: State, t=None):
-    """Positions (P, 2) at time ``t`` (default: the state's clock), box frame, not wrapped."""
-    r, v, t_ref = per_particle(s)
-    dt = (s.clock if t is None else t) - t_ref
-    return jnp.stack([drift(r[:, 0], v[:, 0], dt), fall(r[:, 1], v[:, 1], dt, s.model.gravity)], -1)
-
-
 def fresh(s: State, config: Config) -> State:
     """The observables restarted (after equilibration): their clocks, tallies and sums; the
     :class:`Health` counters are kept (they flag an invalid run)."""
@@ -518,31 +451,6 @@ def fresh(s: State, config: Config) -> State:
         cloud=Cloud.empty(config, dtype),
         column=Column.empty(config, dtype) if config.walls else None,
     )
-
-
-def min_gap(s: State, config: Config):
-    """min over pairs of (distance − contact distance) at the state's clock (O(P²): for tests
-    and checks); negative means an overlap."""
-    m, N = s.model, config.particles
-    r = positions(s)
-    d = r[:, None, :] - r[None, :, :]
-    d = jnp.stack([image(d[..., 0], m.box), d[..., 1]], -1) if config.walls else image(d, m.box)
-    kind = (jnp.arange(config.total) >= N).astype(jnp.int32)
-    gap = jnp.sqrt(jnp.sum(d * d, -1)) - m.contact[kind[:, None] + kind[None, :]]
-    return jnp.min(jnp.where(jnp.eye(config.total, dtype=bool), jnp.inf, gap))
-
-
-def radii(m: Model, config: Config):
-    """(P,) the disks' radii: ½ for the gas, ω/2 for the tracers."""
-    return 0.5 * jnp.concatenate([jnp.full(config.particles, m.contact[0]),
-                                  jnp.full(config.tracers, m.contact[2])])  # fmt: skip
-
-
-def wall_gap(s: State, config: Config):
-    """min over disks of their distance to the walls, y − r and H − r − y, at the state's clock
-    (between walls only); negative means a disk inside a wall."""
-    y, r = positions(s)[:, 1], radii(s.model, config)
-    return jnp.min(jnp.minimum(y - r, s.model.height - r - y))
 
 
 def check_state(s: State, points: Params, config: Config, done, start):
