@@ -1,8 +1,12 @@
 """A bracketed, differentiable scalar root finder (used for γ0 and the marginal curves)."""
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 from jax import lax
+
+from ._typing import Array, ArrayLike
 
 
 def _bracketed_newton(f, x0, lo, hi):
@@ -44,7 +48,7 @@ def _bracketed_newton(f, x0, lo, hi):
     return lax.while_loop(cond, body, init)[0]
 
 
-def bracketed_root(f, x0, lo, hi):
+def bracketed_root(f: Callable[[Array], Array], x0: Array, lo: ArrayLike, hi: ArrayLike) -> Array:
     """Root of ``f`` in (lo, hi), given f(lo) > 0 > f(hi), started at ``x0``.
 
     Differentiable with respect to anything ``f`` closes over, by the implicit function

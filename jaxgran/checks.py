@@ -37,6 +37,8 @@ import inspect
 import math
 import os
 import warnings
+from collections.abc import Callable
+from typing import ParamSpec, TypeVar, overload
 
 import equinox as eqx
 import jax
@@ -145,8 +147,8 @@ def check_params(p: Params) -> Params:
 
 
 _inside = contextvars.ContextVar("jaxgran_checked", default=False)
-_warned_float32 = []
-_warned_chi = []
+_warned_float32: list[bool] = []
+_warned_chi: list[bool] = []
 
 
 def chi_range_message(phi):
@@ -194,6 +196,18 @@ def unchecked():
         _inside.reset(token)
 
 
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+@overload
+def checked(
+    fn: Callable[_P, _R], *, compiled: bool = False, static_argnames: tuple[str, ...] = ()
+) -> Callable[_P, _R]: ...
+@overload
+def checked(
+    fn: None = None, *, compiled: bool = False, static_argnames: tuple[str, ...] = ()
+) -> Callable[[Callable[_P, _R]], Callable[_P, _R]]: ...
 def checked(fn=None, *, compiled: bool = False, static_argnames: tuple[str, ...] = ()):
     """Decorator: check the arguments of ``fn`` that are a :class:`Params` or have a name
     listed in ``DOMAINS`` (``None`` means "use the steady-state value" and is skipped).
@@ -227,5 +241,5 @@ def checked(fn=None, *, compiled: bool = False, static_argnames: tuple[str, ...]
         finally:
             _inside.reset(token)
 
-    wrapper.compiled = body if compiled else None
+    wrapper.compiled = body if compiled else None  # type: ignore[attr-defined]
     return wrapper

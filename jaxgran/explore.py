@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -12,13 +13,17 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._progress import Progress
+from ._typing import ArrayLike
 from .checks import check, check_params
 from .params import DESCRIPTIONS as PARAMS
 from .params import FIELDS, Params
 
+if TYPE_CHECKING:
+    import xarray as xr
+
 __all__ = ["FIELDS", "sweep"]
 
-_compiled = {}
+_compiled: dict = {}
 
 
 def _mapped(fn, sharding):
@@ -30,15 +35,15 @@ def _mapped(fn, sharding):
 
 
 def sweep(
-    fn,
+    fn: Callable[[Params], Any],
     base: Params | None = None,
     *,
-    along: Mapping | None = None,
+    along: Mapping[str, ArrayLike] | None = None,
     dim: str | None = None,
     chunk_size: int = 2**16,
     progress: bool = False,
-    **axes,
-):
+    **axes: ArrayLike,
+) -> xr.Dataset:
     """Evaluate ``fn(p)`` over the Cartesian grid of ``axes`` around ``base``, and along the
     path ``along``.
 
@@ -97,7 +102,9 @@ def sweep(
     size = -(-size // len(devices)) * len(devices)  # a multiple of the device count
     run = _mapped(fn, sharding)
 
-    outputs, kind, t0 = None, None, time.perf_counter()
+    outputs: dict[str, np.ndarray] | None = None
+    kind: type | None = None
+    t0 = time.perf_counter()
     n_chunks = -(-total // size)
     shown = Progress() if progress else None
     for k, start in enumerate(range(0, total, size)):
@@ -129,6 +136,7 @@ def sweep(
     coords = {f: (name, values[f], _described(f, PARAMS)) for name, fields in dims for f in fields}
     if path is not None and path not in along:  # a path named apart from its fields
         coords[path] = (path, np.arange(shape[0]), {"long_name": "position along the path"})
+    assert outputs is not None and kind is not None  # the loop ran: total >= 1
     known = kind.descriptions() if hasattr(kind, "descriptions") else _by_name(fn)
     attrs = {f: float(v) for f in FIELDS if f not in values and (v := getattr(base, f)) is not None}
     return xr.Dataset(

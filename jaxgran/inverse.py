@@ -15,6 +15,7 @@ import functools
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -201,8 +202,8 @@ def _float_column(columns, name, ndim=1):
 
 
 def fit(
-    model,
-    data,
+    model: str | Callable[[Params], Any] | Sequence[str | Callable[[Params], Any]],
+    data: Any,
     free: str | Sequence[str],
     base: Params | Mapping | None = None,
     *,
@@ -246,9 +247,9 @@ def fit(
     models = [_model(m) for m in (model if isinstance(model, (list, tuple)) else [model])]
     targets = [target] if isinstance(target, str) else target
     if targets is None:
-        targets = [name for name, _ in models]
-        if None in targets:
+        if any(name is None for name, _ in models):
             raise ValueError("target is required when the model is an anonymous function")
+        targets = [name for name, _ in models if name is not None]
     targets = list(targets)
     if len(targets) != len(models):
         raise ValueError(f"{len(models)} model(s) for {len(targets)} target(s)")

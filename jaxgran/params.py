@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ._typing import ArrayLike
 
 __all__ = ["DESCRIPTIONS", "FIELDS", "Params"]
 
@@ -42,13 +45,13 @@ class Params:
     0.5
     """
 
-    alpha: float = 1.0
-    alpha0: float | None = None
-    size_ratio: float = 1.0
-    mass_ratio: float = 1.0
-    phi: float = 0.0
-    lam: float = 1.0
-    gstar: float = 0.0
+    alpha: ArrayLike = 1.0
+    alpha0: ArrayLike | None = None
+    size_ratio: ArrayLike = 1.0
+    mass_ratio: ArrayLike = 1.0
+    phi: ArrayLike = 0.0
+    lam: ArrayLike = 1.0
+    gstar: ArrayLike = 0.0
     d: int = field(default=2, metadata=dict(static=True))
 
     def __post_init__(self):
@@ -68,7 +71,7 @@ class Params:
         """
         return self if self.alpha0 is not None else self.replace(alpha0=self.alpha)
 
-    def replace(self, **changes) -> Params:
+    def replace(self, **changes: Any) -> Params:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
 
@@ -88,6 +91,11 @@ class Params:
             fields = ", ".join(f"{f} {s}" for f, s in shapes.items() if s)
             raise ValueError(f"Params fields of shapes that do not broadcast: {fields}") from None
         return self.replace(**{f: jnp.broadcast_to(v, shape) for f, v in values.items()})
+
+    @property
+    def alpha0_or_alpha(self) -> ArrayLike:
+        """α0, or α where ``alpha0`` is unset: the tracer's restitution that the theory uses."""
+        return self.alpha if self.alpha0 is None else self.alpha0
 
     @property
     def M(self):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import contourpy
 import jax
@@ -14,12 +14,16 @@ import xarray as xr
 
 from . import tracer_transport
 from ._roots import bracketed_root
+from ._typing import ArrayLike
 from .checks import check_params, unchecked
 from .explore import sweep
 from .params import Params
 from .segregation import thermal_diffusion_factor
 from .sonine import SETTLED, _order
 from .transport import relaxation_gaps
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 MAX_ORDER = 6  # P = P0 = K = 6: the highest the quadrature rules hold (sonine.MAX_DEGREE)
 
@@ -145,13 +149,13 @@ there, not a segregation boundary."""
 
 def phase_diagram(
     base: Params,
-    size_ratio,
-    mass_ratio,
+    size_ratio: ArrayLike,
+    mass_ratio: ArrayLike,
     *,
     log: bool = True,
     tol: float | None = None,
     sonine: int | None = None,
-):
+) -> PhaseDiagram:
     """Sign of Λ (Eq. 6.3) over the (ω, μ) grid at the other parameters of ``base``, and
     every branch of the marginal curve Λ = 0.
 
@@ -262,8 +266,15 @@ BNE_COLOR, RBNE_COLOR = "#f4d6a0", "#b9d3ee"
 
 
 def plot_phase_diagram(
-    diagram: PhaseDiagram, ax, *, color="k", linestyle="-", label=None, shade=True, poles=True
-):
+    diagram: PhaseDiagram,
+    ax: Axes,
+    *,
+    color: str = "k",
+    linestyle: str = "-",
+    label: str | None = None,
+    shade: bool = True,
+    poles: bool = True,
+) -> None:
     """Draw ``diagram`` on the matplotlib axes ``ax``: shaded BNE (Λ > 0) and RBNE (Λ < 0)
     regions, the converged marginal branches as lines, failed refinements as crosses, and
     hatched the region where a relaxation gap (:func:`jaxgran.relaxation_gaps`) is negative:

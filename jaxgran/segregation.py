@@ -4,6 +4,7 @@ Brazil-nut (BNE, Λ > 0) / reverse Brazil-nut (RBNE, Λ < 0) criterion."""
 import jax.numpy as jnp
 
 from . import gas, tracer, transport
+from ._typing import Array, ArrayLike
 from .checks import checked
 from .params import Params
 
@@ -11,7 +12,9 @@ __all__ = ["segregation_sign", "thermal_diffusion_factor"]
 
 
 @checked(compiled=True)
-def thermal_diffusion_factor(p: Params, gamma0=None, dgamma0=None):
+def thermal_diffusion_factor(
+    p: Params, gamma0: ArrayLike | None = None, dgamma0: ArrayLike | None = None
+) -> Array:
     """Eq. (6.3), the thermal diffusion factor for reduced gravity g* = ``p.gstar``:
 
         Λ = [ξ D_T* − (D0* + D*)(g* + p* − ½Δ*∂p*/∂Δ*)] / (ξ D0*),   ξ = p* + φ∂p*/∂φ,
@@ -33,7 +36,7 @@ def thermal_diffusion_factor(p: Params, gamma0=None, dgamma0=None):
 
 
 @checked(compiled=True)
-def segregation_sign(p: Params):
+def segregation_sign(p: Params) -> Array:
     """sign(Λ): +1 Brazil-nut effect (tracers rise to the cold plate), −1 reverse
     Brazil-nut effect (they sink to the hot plate), 0 on the marginal curve."""
     return jnp.sign(thermal_diffusion_factor(p))

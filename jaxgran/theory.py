@@ -4,6 +4,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 
 from . import gas, tracer, transport
 from ._record import Record
@@ -49,7 +50,7 @@ KEYS = tuple(f.name for f in dataclasses.fields(Coefficients))
 
 DESCRIPTIONS = Coefficients.descriptions()
 """(symbol, meaning) of every coefficient, for tables and the command line."""
-Coefficients.__doc__ += "".join(
+Coefficients.__doc__ = (Coefficients.__doc__ or "") + "".join(
     f"\n    {k:<12}{symbol:<13}{doc}" for k, (symbol, doc) in DESCRIPTIONS.items()
 )
 
@@ -71,10 +72,10 @@ def coefficients(p: Params) -> Coefficients:
         delta_star=ds,
         delta0_star=tracer.delta0_star(p),
         gamma0=g,
-        theta=p.mass_ratio / g,
-        chi=gas.chi(p.phi),
-        chi0=tracer.chi0(p.phi, p.size_ratio),
-        pstar=gas.pressure(p.alpha, ds, p.phi),
+        theta=jnp.asarray(p.mass_ratio / g),
+        chi=jnp.asarray(gas.chi(p.phi)),
+        chi0=jnp.asarray(tracer.chi0(p.phi, p.size_ratio)),
+        pstar=jnp.asarray(gas.pressure(p.alpha, ds, p.phi)),
         zeta0=tracer.zeta0_star(p, g),
         nu_D=transport.nu_D(p, g),
         dgamma0=dg,

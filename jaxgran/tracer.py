@@ -9,6 +9,7 @@ import jax.numpy as jnp
 from . import gas
 from ._autodiff import derivative, log_derivative
 from ._roots import bracketed_root
+from ._typing import Array, ArrayLike
 from .checks import checked
 from .params import Params
 
@@ -29,20 +30,20 @@ SQRT_PI = math.sqrt(math.pi)
 
 
 @checked
-def chi0(phi, size_ratio):
+def chi0(phi: ArrayLike, size_ratio: ArrayLike) -> ArrayLike:
     """Eq. (4.12): tracer–gas pair correlation at contact (d = 2),
     χ0 = 1/(1 − φ) + (9/8) ω/(1 + ω) φ/(1 − φ)²  (equal to χ of Eq. 4.11 at ω = 1)."""
     return 1.0 / (1.0 - phi) + 9.0 / 8.0 * size_ratio / (1.0 + size_ratio) * phi / (1.0 - phi) ** 2
 
 
 @checked
-def delta0_star(p: Params):
+def delta0_star(p: Params) -> Array:
     """Δ0* = Δ0/v0 = λ Δ*(α) (Sec. 5)."""
-    return p.lam * gas.delta_star(p.alpha)
+    return jnp.asarray(p.lam * gas.delta_star(p.alpha))
 
 
 @checked
-def zeta0_star(p: Params, gamma0, delta0_star=None):
+def zeta0_star(p: Params, gamma0: ArrayLike, delta0_star: ArrayLike | None = None) -> Array:
     """Eq. (2.6.2), reduced tracer cooling rate ζ0* = ζ0/ν (Maxwellian approximation),
 
         ζ0* = 4π^{(d-1)/2}/(dΓ(d/2)) (σ̄/σ)^{d-1} M χ0 (1+α0) θ^{-1/2}(1+θ)^{1/2}
@@ -55,7 +56,7 @@ def zeta0_star(p: Params, gamma0, delta0_star=None):
     """
     d0 = p.lam * gas.delta_star(p.alpha) if delta0_star is None else delta0_star
     th = p.mass_ratio / gamma0
-    M, a = p.M, 1.0 + p.alpha0
+    M, a = p.M, 1.0 + p.alpha0_or_alpha
     pref = p.sigma_bar * M * chi0(p.phi, p.size_ratio)
     cooling = 2.0 * SQRT_PI * a * jnp.sqrt(1.0 + 1.0 / th) * (1.0 - 0.5 * M * a * (1.0 + th))
     heating = (
@@ -68,7 +69,7 @@ def zeta0_star(p: Params, gamma0, delta0_star=None):
 
 
 @checked(compiled=True)
-def theta(p: Params):
+def theta(p: Params) -> Array:
     """θ = m0T/(mT0) = μ/γ0 in the HSS: the unique root of ζ0* = 0 (Eq. 2.6.2).
 
     Solved for θ on the bracket (0, θ_hi], θ_hi = 2/(M(1+α0)), as the root of
@@ -91,37 +92,37 @@ def theta(p: Params):
     def G(th):
         return zeta0_star(p, mu / th, d0) * jnp.sqrt(th / (1.0 + th))
 
-    return bracketed_root(G, mu, 0.0, 2.0 / (p.M * (1.0 + p.alpha0)))
+    return bracketed_root(G, mu, 0.0, 2.0 / (p.M * (1.0 + p.alpha0_or_alpha)))
 
 
 @checked(compiled=True)
-def gamma0(p: Params):
+def gamma0(p: Params) -> Array:
     """γ0 = T0/T in the HSS, from ζ0* = 0 (Eq. 2.6.2); see :func:`theta` for the root."""
-    return p.mass_ratio / theta(p)
+    return jnp.asarray(p.mass_ratio / theta(p))
 
 
-def given_or_root(p: Params, value=None):
+def given_or_root(p: Params, value: ArrayLike | None = None) -> ArrayLike:
     """``value`` (a precomputed γ0) if given, else the HSS root :func:`gamma0`: the optional
     ``gamma0`` argument that lets one caller solve ζ0* = 0 once for several quantities."""
     return gamma0(p) if value is None else value
 
 
 @checked(compiled=True)
-def delta0_dzeta0(p: Params, gamma0=None):
+def delta0_dzeta0(p: Params, gamma0: ArrayLike | None = None) -> Array:
     """Δ0* ∂ζ0*/∂Δ0* at fixed γ0 (= Δ̃*(∂ζ0*/∂Δ̃*)_γ0 of Eq. a17), by autodiff."""
     g = given_or_root(p, gamma0)
     return log_derivative(lambda d0: zeta0_star(p, g, d0), delta0_star(p))
 
 
 @checked(compiled=True)
-def dzeta0_dgamma0(p: Params, gamma0=None):
+def dzeta0_dgamma0(p: Params, gamma0: ArrayLike | None = None) -> Array:
     """(∂ζ0*/∂γ0) at fixed Δ̃* in the HSS, by autodiff of Eq. (2.6.2)."""
     g = given_or_root(p, gamma0)
     return derivative(lambda x: zeta0_star(p, x), g)
 
 
 @checked(compiled=True)
-def dgamma0(p: Params, gamma0=None):
+def dgamma0(p: Params, gamma0: ArrayLike | None = None) -> Array:
     """Δ̃* ∂γ0/∂Δ̃* of Eq. (a16): the slope of the normal-solution (slow) manifold.
 
     Not the derivative of the steady root γ0(Δ0*). Linearize the homogeneous relaxation
@@ -151,7 +152,7 @@ def dgamma0(p: Params, gamma0=None):
 
 
 @checked
-def mu0_excess(phi, size_ratio):
+def mu0_excess(phi: ArrayLike, size_ratio: ArrayLike) -> Array:
     """Eq. (4.13), the φ-dependent part of the tracer chemical potential (d = 2):
 
         μ0/T − ln(λ0² n0) = −ln(1−φ) + (ω/4)[9φ/(1−φ) + ln(1−φ)]
@@ -168,6 +169,6 @@ def mu0_excess(phi, size_ratio):
 
 
 @checked
-def dmu0_dphi(phi, size_ratio):
+def dmu0_dphi(phi: ArrayLike, size_ratio: ArrayLike) -> Array:
     """(∂(μ0/T)/∂φ) at fixed T and n0, by autodiff of Eq. (4.13); → (1+ω)² as φ → 0."""
     return derivative(lambda x: mu0_excess(x, size_ratio), phi)
