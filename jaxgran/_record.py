@@ -27,7 +27,7 @@ class Record(Mapping):
         return types.MappingProxyType(
             {
                 f.name: (f.metadata.get("symbol", f.name), f.metadata.get("doc", ""))
-                for f in dataclasses.fields(cls)
+                for f in dataclasses.fields(cls)  # type: ignore[arg-type]  # a subclass's
                 if not f.metadata.get("static")
             }
         )

@@ -282,7 +282,7 @@ def diffusion(
     )
 
 
-Diffusion.__doc__ += (
+Diffusion.__doc__ = (Diffusion.__doc__ or "") + (
     "".join(
         f"\n    {k:<16}{symbol:<10}{doc}" for k, (symbol, doc) in Diffusion.descriptions().items()
     )

@@ -130,7 +130,7 @@ def _theory(todo, shape) -> dict:
     from .plan import params
 
     points = [params(t.options) for t in todo]
-    batch = Params(**{f: jnp.asarray([getattr(p, f) for p in points]) for f in FIELDS})
+    batch = Params().replace(**{f: jnp.asarray([getattr(p, f) for p in points]) for f in FIELDS})
 
     def one(p):
         ds = gas.delta_star(p.alpha)

@@ -34,7 +34,8 @@ def execute(task: Task, store, threads=None) -> dict:
     if threads is not None:
         import numba
 
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # per thread
+        most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set at run time
+        numba.set_num_threads(min(threads, most))  # per thread
     t0 = time.perf_counter()
     checkpoint = st.partial_path(store, task) if task.checkpoint else None
     resume = _resumable(checkpoint, task.method)

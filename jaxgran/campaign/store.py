@@ -65,7 +65,7 @@ def write(store, task: Task, results: dict, wall_s: float) -> str:
     )  # fmt: skip
     path = result_path(store, task)
     with atomic(path, "wb") as fh:
-        np.savez(fh, header=np.array(json.dumps(header)), **arrays)
+        np.savez(fh, header=np.array(json.dumps(header)), **arrays)  # type: ignore[arg-type]
     return path
 
 
@@ -122,7 +122,7 @@ def results(store) -> list[str]:
 def inventory(store) -> dict:
     """What ``store`` holds, with no plan: valid results by method and results version,
     invalid files (their paths), checkpoints of unfinished tasks, stale temporary files."""
-    by = {}
+    by: dict[str, int] = {}
     invalid = []
     for path in results(store):
         try:

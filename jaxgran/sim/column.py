@@ -161,6 +161,7 @@ def theory(p: Params, phi, T_slope=0.0, sonine=None) -> dict:
     g0 = tracer.gamma0(q)
     xi = gas.dp_dn(q.alpha, phi)
     d0, d, dt = transport.D0(q, g0), transport.D(q, g0), transport.DT(q, g0)
+    conv: dict[str, float | bool | None]
     conv = dict(converged=None, converged_with_T=None, converged_settled=None)
     if sonine:
         from ..tracer_transport import diffusion

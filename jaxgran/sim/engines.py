@@ -86,7 +86,7 @@ def default_engine(only: Iterable[str] | None = None, traced: bool = False) -> s
     if not names:
         raise ValueError(f"no engine can run a traced state here (only {either(only or ())})")
     backend = jax.default_backend()
-    on = [n for n in names if ENGINES[n].backends is None or backend in ENGINES[n].backends]
+    on = [n for n in names if (b := ENGINES[n].backends) is None or backend in b]
     return (on or names)[0]
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +18,9 @@ import numpy as np
 
 from .. import gas
 from ..statistics import standard_error
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 
 @dataclass(frozen=True)
@@ -87,7 +91,7 @@ class MSD:
         return d[..., 0] ** 2 + d[..., 1] ** 2
 
     @classmethod
-    def empty(cls, grid: LagGrid, tracers, dtype=None) -> MSD:
+    def empty(cls, grid: LagGrid, tracers, dtype=None) -> Self:
         K, L = grid.origins, len(grid.lags)
         return cls(
             origin_r=jnp.zeros((K, tracers, 2), dtype),
@@ -96,7 +100,7 @@ class MSD:
             count=jnp.zeros((L,), dtype),
         )
 
-    def record(self, k, r, grid: LagGrid) -> MSD:
+    def record(self, k, r, grid: LagGrid) -> Self:
         """Record the unwrapped tracer positions ``r`` (N0, 2) at tick ``k``: a new origin
         every ``origin_every`` ticks, and |r(k) − r(k − lag)|² for the (static number of)
         origins whose age is on the lag grid (:attr:`LagGrid.matches`)."""

@@ -204,11 +204,11 @@ def model(p: Params, config: Config) -> Model:
         M0=jnp.asarray(p.M0, float),
         mass_ratio=jnp.asarray(p.mass_ratio, float),
         delta=ds,
-        delta0=p.lam * ds,
+        delta0=jnp.asarray(p.lam * ds),
         dt=dt,
         rate_gg=(config.particles - 1) * chi * n * dt,
         rate_tg=2.0 * config.tracers * p.sigma_bar * chi0 * n * dt,
-        n_sigma2=n,
+        n_sigma2=n,  # type: ignore[arg-type]  # a float for a float phi
     )
 
 
@@ -232,9 +232,9 @@ def init(p: Params, config: Config, key) -> State:
             step=zero_i,
             time=jnp.zeros(()),
             tally=Tally(**{f.name: zero_i for f in dataclasses.fields(Tally)}),
-            msd=None,
-            sums=None,
-            distributions=None,
+            msd=None,  # type: ignore[arg-type]  # fresh sets the observables
+            sums=None,  # type: ignore[arg-type]
+            distributions=None,  # type: ignore[arg-type]
         ),
         config,
     )
