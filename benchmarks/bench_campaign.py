@@ -9,7 +9,7 @@ from its later ones, and the campaign's per-task overhead: between two tasks on 
 time beyond the run itself (scheduling, transfers, the store's checks and write).
 
 Usage: python benchmarks/bench_campaign.py [--points 16] [--particles 4000] [--tracers 400]
-       [--replicas 16] [--collision-times 50] [--json]
+       [--replicas 16] [--duration 50] [--json]
 """
 
 import argparse
@@ -30,7 +30,7 @@ def plan(args):
     return dict(method="dsmc", seed=7,
                 fixed={"alpha": 0.8, "density": 0.1, "particles": args.particles,
                        "tracers": args.tracers, "replicas": args.replicas,
-                       "collision-times": args.collision_times},
+                       "duration": args.duration},
                 grid={"mass-ratio": masses, "size-ratio": sizes})  # fmt: skip
 
 
@@ -42,7 +42,7 @@ def process_loop(tasks):
         o = t.options
         argv = [sys.executable, "-m", "jaxgran", "dsmc", "--json", "--seed", str(t.seed)]
         for name in ("alpha", "density", "mass_ratio", "size_ratio", "particles", "tracers",
-                     "replicas", "collision_times"):  # fmt: skip
+                     "replicas", "duration"):  # fmt: skip
             argv += [f"--{name.replace('_', '-')}", repr(o[name])]
         out = subprocess.run(argv, capture_output=True, text=True, check=True).stdout
         d0.append(json.loads(out)["D0"])
@@ -93,7 +93,7 @@ def main():
     parser.add_argument("--particles", type=int, default=4000)
     parser.add_argument("--tracers", type=int, default=400)
     parser.add_argument("--replicas", type=int, default=16)
-    parser.add_argument("--collision-times", type=float, default=50.0)
+    parser.add_argument("--duration", type=float, default=50.0)
     parser.add_argument("--skip-loop", action="store_true", help="only the campaigns")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -106,7 +106,7 @@ def main():
     p = plan(args)
     tasks = jg.campaign.tasks(p)
     print(f"{len(tasks)} DSMC points: N={args.particles}, {args.tracers} tracers, "
-          f"{args.replicas} replicas, {args.collision_times:g} tau; {os.cpu_count()} cores",
+          f"{args.replicas} replicas, {args.duration:g} tau; {os.cpu_count()} cores",
           flush=True)  # fmt: skip
     out = dict(points=len(tasks), cores=os.cpu_count(), plan=p)
     if not args.skip_loop:

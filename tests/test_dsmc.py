@@ -316,8 +316,8 @@ def test_vectorized_over_parameter_points():
         (dict(tracers=0), "tracers must be >= 1"),
         (dict(steps_per_collision=0), "no longer than the mean collision time"),
         (dict(kick=True, tracers=4), "needs tracers = 1"),
-        (dict(collision_times=-1), "collision_times must be > 0"),
-        (dict(replicas=0), "replicas must be >= 1"),
+        (dict(duration=-1), "duration must be a number of mean free times > 0"),
+        (dict(replicas=0), "replicas must be an integer >= 1"),
         (dict(p=jg.Params(alpha=0.8, phi=0.0)), r"density n sigma\^2 > 0"),
     ],
 )
@@ -325,7 +325,7 @@ def test_bad_input(kw, text):
     kw = dict(kw)
     p = kw.pop("p", dilute(alpha=0.8))
     with pytest.raises(ValueError, match=text):
-        dsmc.run(p, **{**dict(particles=50, tracers=8, collision_times=1), **kw})
+        dsmc.run(p, **{**dict(particles=50, tracers=8, duration=1), **kw})
 
 
 def test_bad_params():

@@ -51,7 +51,7 @@ def one_line_error(done, text):
         (["--replicas", "2"], "--replicas 2 disagrees"),
         (["--seed", "3"], "--seed 3 disagrees"),
         (["--density", "0.2"], "--density 0.2 disagrees"),
-        (["--collision-times", "2"], "past the collision_times=2"),
+        (["--duration", "2"], "past the duration=2"),
         (["--engine", "jax"], "--engine jax disagrees with the checkpoint"),
     ],
 )

@@ -273,23 +273,23 @@ def test_vectorized_over_parameter_points():
     [
         (dict(particles=1), "particles must be >= 2"),
         (dict(tracers=0), "tracers must be >= 1"),
-        (dict(collision_times=0), "collision_times must be > 0"),
-        (dict(replicas=0), "replicas must be >= 1"),
+        (dict(duration=0), "duration must be a number of mean free times > 0"),
+        (dict(replicas=0), "replicas must be an integer >= 1"),
         (dict(p=at(1.0)), "density too high"),
         (dict(p=at(0.1, size_ratio=4.0)), "density too high"),
         (dict(p=jg.Params(alpha=0.8, phi=0.0)), r"density n sigma\^2 > 0"),
         (dict(p=at(0.1, alpha=1.3)), r"alpha must be in \(0, 1\]"),
         (dict(p=at(0.1, mass_ratio=-1.0)), "mass_ratio must be"),
         (dict(engine="cuda"), "engine must be 'numba' or 'jax'"),
-        (dict(max_lag=0.0), r"max_lag must be in \(0, collision_times=1\]"),
-        (dict(max_lag=2.0), r"max_lag must be in \(0, collision_times=1\]"),
+        (dict(max_lag=0.0), r"max_lag must be in \(0, duration=1\]"),
+        (dict(max_lag=2.0), r"max_lag must be in \(0, duration=1\]"),
     ],
 )
 def test_bad_input(kw, text):
     kw = dict(kw)
     p = kw.pop("p", at(0.1))
     with pytest.raises(ValueError, match=text):
-        md.run(p, **{**dict(particles=100, tracers=2, collision_times=1), **kw})
+        md.run(p, **{**dict(particles=100, tracers=2, duration=1), **kw})
 
 
 def test_overlapping_positions_are_rejected():

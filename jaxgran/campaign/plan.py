@@ -16,6 +16,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,8 +148,13 @@ def _names(table, raw, allowed) -> dict:
     if not isinstance(given, dict):
         raise ValueError(f"{table}: must be a table of options, got {given!r}")
     out = {}
+    renamed = _aliases(raw["method"])
     for name, value in given.items():
         canonical = name.replace("-", "_")
+        if canonical in renamed:
+            warnings.warn(f"{table}.{name} is deprecated: use {renamed[canonical]}",
+                          DeprecationWarning, stacklevel=2)  # fmt: skip
+            canonical = renamed[canonical]
         if canonical == "seed":
             raise ValueError(f"{table}.seed: the seed is the plan's (top-level seed = N); each "
                              "task's seed is derived from it and the point")  # fmt: skip
@@ -159,6 +165,15 @@ def _names(table, raw, allowed) -> dict:
             raise ValueError(f"{table}.{name}: given twice")
         out[canonical] = value
     return out
+
+
+def _aliases(method) -> dict:
+    """The deprecated option names of ``method``'s run → their names."""
+    from importlib import import_module
+
+    from ..sim.settings import RunSettings, aliases
+
+    return aliases(RunSettings, import_module(f"jaxgran.sim.{method}").Options)
 
 
 def _axis(name, values, allowed) -> tuple:

@@ -75,14 +75,14 @@ def segregation_diagrams():
 
 # ------------------------------------------------------------------ simulation figures (Sec. 6)
 # DSMC: 16 replicas of N = 4000 with 400 tracers, for error bars of ~1-2% on D0*
-_DSMC = dict(particles=4000, tracers=400, replicas=16, collision_times=200.0, equilibration=20.0)
+_DSMC = dict(particles=4000, tracers=400, replicas=16, duration=200.0, equilibration=20.0)
 # MD: few tracers, because they kick the gas, and at λ = 4 each of their collisions injects ~λ²
 # times the energy of a gas one
-_MD = dict(particles=2000, tracers=4, replicas=16, collision_times=150.0, equilibration=20.0)
+_MD = dict(particles=2000, tracers=4, replicas=16, duration=150.0, equilibration=20.0)
 # the paper's set-up: N = 4000 with one tracer per system; the D0* fit on 10-50 τ reaches an
 # error of ~0.94·√(50 τ/(run × replicas)): 2.4% in 1500 τ × 64 replicas
 _PAPER = dict(particles=4000, tracers=1, replicas=64, equilibration=20.0)
-_COLUMN = dict(particles=1000, tracers=10, replicas=8, collision_times=600.0,
+_COLUMN = dict(particles=1000, tracers=10, replicas=8, duration=600.0,
                equilibration=50.0, key=1, sonine=4)  # fmt: skip
 PROTOCOLS = {
     ("fig.simcaseI", "DSMC"): _DSMC,
@@ -91,14 +91,14 @@ PROTOCOLS = {
     ("fig.simcaseI", "MD", "lam=4"): _MD,
     ("fig.simcaseII", "DSMC"): _DSMC,
     ("fig.simcaseII", "MD"): {**_MD, "replicas": 64},
-    ("fig.simcaseIII", "MD", "inelastic"): {**_PAPER, "collision_times": 1500.0, "max_lag": 50.0},
+    ("fig.simcaseIII", "MD", "inelastic"): {**_PAPER, "duration": 1500.0, "max_lag": 50.0},
     # the elastic reference: Δ = 0, its tracers are mechanically gas particles, which still add
     # to the density (N/10 of them lower D0* by ~8%): N/200 of them, ~1% error
     ("fig.simcaseIII", "MD", "elastic"): {**_PAPER, "tracers": 20, "replicas": 32,
-                                          "collision_times": 800.0, "max_lag": 50.0},
+                                          "duration": 800.0, "max_lag": 50.0},
     # lags up to 300 τ; fig.cloud comes from the same runs
-    ("fig.MSD", "MD"): {**_PAPER, "collision_times": 1200.0},
-    ("fig.MSD_size", "MD"): {**_PAPER, "collision_times": 500.0, "max_lag": 50.0},
+    ("fig.MSD", "MD"): {**_PAPER, "duration": 1200.0},
+    ("fig.MSD_size", "MD"): {**_PAPER, "duration": 500.0, "max_lag": 50.0},
     ("fig.MSD_dsmc", "DSMC"): _DSMC,
     ("fig.distributions", "DSMC"): {**_DSMC, "replicas": 32},
     # in gravity between walls (segregation.column_for sets G and H): 1% tracers, runs
@@ -112,9 +112,27 @@ given to a figure function override them)."""
 
 
 def protocol(label, method, series=None, **override) -> dict:
-    """The run settings of :data:`PROTOCOLS` for a figure's series, with ``override``."""
+    """The run settings of :data:`PROTOCOLS` for a figure's series, with ``override``: fields
+    of :class:`~jaxgran.sim.settings.RunSettings` and of the simulator's ``Options`` (old
+    names with a ``DeprecationWarning``), and for fig.segregation the keyword options of
+    :func:`jaxgran.sim.column.run`; ``ValueError`` naming any other."""
+    import inspect
+    from dataclasses import fields
+
+    from ..sim import column, dsmc, md
+    from ..sim.settings import RunSettings, renamed
+
+    classes = (RunSettings, (dsmc if method == "DSMC" else md).Options)
+    names = {f.name for c in classes for f in fields(c)}
+    if label == "fig.segregation":
+        names |= {n for n, q in inspect.signature(column.run).parameters.items()
+                  if q.kind is q.KEYWORD_ONLY}  # fmt: skip
     key = (label, method) if series is None else (label, method, series)
-    return {**PROTOCOLS[key], **override}
+    out = {**PROTOCOLS[key], **renamed(override, *classes)}
+    unknown = sorted(set(out) - names)
+    if unknown:
+        raise ValueError(f"{label} {method}: {unknown[0]!r} is not a run setting of the {method}")
+    return out
 
 
 SIMCASE_I_ALPHAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)

@@ -8,9 +8,12 @@ of named sub-pytrees: particles, tallies, :class:`~.observables.MSD`,
 (the default on a CPU) and a traceable JAX loop (``jit``/``vmap``, accelerators); what an
 engine provides, and which one a call gets, is :mod:`.engines`'. One driver (:mod:`.driver`)
 runs any of them: chunks, progress, checkpoints (:mod:`.checkpoint`), equilibration, sampling
-and timing.
+and timing; a simulator is a :class:`~.driver.Spec` (``dsmc.SPEC``, ``md.SPEC``), and what every
+run is asked is a :class:`~.settings.RunSettings`.
 """
 
-from . import checkpoint, column, driver, dsmc, engines, md, observables
+from . import checkpoint, column, driver, dsmc, engines, md, observables, settings
+from .settings import RunSettings
 
-__all__ = ["checkpoint", "column", "driver", "dsmc", "engines", "md", "observables"]
+__all__ = ["RunSettings", "checkpoint", "column", "driver", "dsmc", "engines", "md",
+           "observables", "settings"]  # fmt: skip

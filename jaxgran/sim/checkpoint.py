@@ -2,8 +2,12 @@
 run code, holding the state's leaves as arrays and a JSON ``header`` with the format version, the
 simulator, every physical and static option of the run (the parameters, sizes, seed, engine,
 lag grid), the ticks done and the package versions. A resume takes its options from the
-header; a run whose options differ is refused, except ``collision_times``, which may be
-changed (extended, or shortened down to what is done) while the lag grid stays the saved one.
+header; a run whose options differ is refused, except ``duration``, which may be changed
+(extended, or shortened down to what is done) while the lag grid stays the saved one. The
+header's options are the fields of :class:`~.settings.RunSettings` and of the simulator's
+``Options`` (:func:`~.settings.header_options`); a header written before they were renamed
+(``collision_times``, ``chunk_collisions``, ``steps_per_collision``,
+``samples_per_collision``: the fields' ``old`` names) is read under the new names.
 Both engines of a simulator share its state, so a checkpoint holds the same leaves whichever
 wrote it; the header's ``engine`` still has to match (a resume must equal the uninterrupted run,
 and the engines draw their random numbers differently)."""
@@ -22,10 +26,12 @@ import numpy as np
 
 from .._io import atomic
 from ..params import FIELDS
+from .settings import RunSettings, aliases, header_types
 
 FORMAT = 5  # 2: states of named sub-pytrees (jaxgran.sim); 3: the MD's radial profiles; 4: the
 # MD's gravity and walls (Model.gravity, Tally.walls, options.gravity); 5: the MD's box of any
-# height (Model.height, Model.cell_y, options.height) and the tracers' ⟨v0⁴⟩ (Sums.v04)
+# height (Model.height, Model.cell_y, options.height) and the tracers' ⟨v0⁴⟩ (Sums.v04); the
+# options' names of RunSettings and Options since, the old names read too (the fields' ``old``)
 
 
 def _versions():
@@ -85,17 +91,17 @@ class Checkpoint:
 
     def check(self, header):
         """Refuse a run whose ``header`` differs from the saved one (other than in
-        ``collision_times``), naming the option and both values."""
+        ``duration``), naming the option and both values."""
         for group in ("params", "options"):
             saved, asked = self.header[group], header[group]
             for name in sorted(set(saved) | set(asked)):
-                if name == "collision_times":
+                if name == "duration":
                     continue
                 a, b = saved.get(name), asked.get(name)
                 if a != b:
                     raise ValueError(
                         f"{self.path} was made with {name}={_show(a)}, not {_show(b)}: resume "
-                        "with the checkpoint's options (only collision_times may change)"
+                        "with the checkpoint's options (only duration may change)"
                     )
 
 
@@ -103,17 +109,21 @@ def _show(value):
     return value[0] if isinstance(value, list) and len(value) == 1 else value
 
 
-# the options every checkpoint of a simulator holds, and their JSON types (a resume fills the
-# run's arguments from them, so a wrong type would fail deep inside, or run something else)
 _NUMBER, _INT, _LIST = (int, float), (int,), (list,)
-OPTIONS = dict(
-    replicas=_INT, key=_INT, equilibration=_NUMBER, collision_times=_NUMBER,
-    chunk_collisions=_NUMBER, lags=_LIST, particles=_INT, tracers=_INT, engine=(str,),
-)  # fmt: skip
-OPTIONS_OF = dict(
-    dsmc=dict(OPTIONS, steps_per_collision=_INT, kick=(bool,)),
-    md=dict(OPTIONS, samples_per_collision=_INT, occupancy=_NUMBER, gravity=_NUMBER),
-)
+
+
+def _renamed(header, renamed):
+    """``header`` with its options under their current names (``renamed``: old → new); an old
+    name beside its new one is left as it is (and a resume refuses it as an option of
+    another run)."""
+    options = header.get("options") if isinstance(header, dict) else None
+    if not isinstance(options, dict) or not set(options) & set(renamed):
+        return header
+    options = dict(options)
+    for old, new in renamed.items():
+        if old in options and new not in options:
+            options[new] = options.pop(old)
+    return {**header, "options": options}
 
 
 class _Refused(ValueError):
@@ -125,8 +135,9 @@ def _is(value, types):
     return isinstance(value, types) and (bool in types or not isinstance(value, bool))
 
 
-def _check_header(path, header, simulator):
-    """Refuse a header that lacks a field the resume reads, or holds it with the wrong type."""
+def _check_header(path, header, simulator, types):
+    """Refuse a header that lacks a field the resume reads (``types``: the options → their
+    JSON types), or holds it with the wrong type."""
     if not isinstance(header, dict) or "format" not in header:
         raise _Refused(f"{path!r} is not a jaxgran checkpoint")
     if not _is(header["format"], _INT):  # "3", 3.0: not a format this code wrote
@@ -159,9 +170,9 @@ def _check_header(path, header, simulator):
         sizes.add(len(value))
     if len(sizes) > 1:
         raise bad("params of different lengths")
-    for name, types in OPTIONS_OF[simulator].items():
-        if not _is(options.get(name), types):
-            kind = "/".join(t.__name__ for t in types)
+    for name, kinds in types.items():
+        if not _is(options.get(name), kinds):
+            kind = "/".join(t.__name__ for t in kinds)
             raise bad(f"no {kind} for options.{name} (got {options.get(name)!r})"[:200])
 
 
@@ -185,17 +196,22 @@ def _declared_sizes(archive, path, leaves):
             )
 
 
-def load(path, simulator) -> Checkpoint:
-    """Read a checkpoint written by :func:`save` for ``simulator`` ("dsmc" or
-    "md"). Never unpickles; anything that is not such a checkpoint raises ``ValueError``."""
+def load(path, simulator: str, options: type | None = None) -> Checkpoint:
+    """Read a checkpoint written by :func:`save` for ``simulator`` ("dsmc" or "md"), whose
+    header holds the fields of :class:`~.settings.RunSettings` and of ``options`` (the
+    simulator's ``Options``; None: the settings' only) with their types
+    (:func:`~.settings.header_types`), under their names or their old ones.
+    Never unpickles; anything that is not such a checkpoint raises ``ValueError``."""
+    classes = (RunSettings,) if options is None else (RunSettings, options)
+    types, renamed = header_types(*classes), aliases(*classes)
     path = str(path)
     if os.path.exists(path) and not os.path.isdir(path) and not os.path.isfile(path):
         # a FIFO would block the read for ever, a device (/dev/zero) never end
         raise ValueError(f"checkpoint {path!r} is not a regular file")
     try:
         with np.load(path, allow_pickle=False) as archive:
-            header = json.loads(str(archive["header"]))
-            _check_header(path, header, simulator)
+            header = _renamed(json.loads(str(archive["header"])), renamed)
+            _check_header(path, header, simulator, types)
             _declared_sizes(archive, path, header["leaves"])
             leaves = tuple(archive[f"leaf{i}"] for i in range(header["leaves"]))
     except FileNotFoundError:

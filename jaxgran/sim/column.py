@@ -237,7 +237,7 @@ def run(p: Params, *, gravity, height=None, wall=3.0, sonine=None, **options):
     if gravity is None:
         raise ValueError("gravity must be a finite G = m g sigma / T > 0, got None")
     results, state, config = md.run(p, gravity=gravity, height=height, **options)
-    points, n_points = batch_points(p, 1, 1.0, 0.0)
+    points, n_points = batch_points(p)
     for r, (si, pi) in zip(results, per_point(state, points, n_points)):
         r["theory_box"] = r.pop("theory")  # the MD's first-Sonine values at the box's mean φ
         for k in (*PROFILES, "n_err", "n0_err"):

@@ -13,7 +13,8 @@ import operator
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +25,7 @@ from .._progress import Progress
 from ..checks import unchecked
 from . import checkpoint as ckpt
 from .engines import ENGINES, Engine, check_engine, default_engine, engine_module  # noqa: F401
+from .settings import RunSettings, header_options
 
 # XLA's CPU backend hands some reductions to YNNPACK, whose per-call set-up outweighs the work of
 # the small reductions in a simulation step
@@ -145,20 +147,20 @@ class Timing:
         return self.collisions / self.sampling_s if self.sampling_s > 0 else float("nan")
 
 
-def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
-             collision_times, chunk_collisions, checkpoint=None, resume=None, progress=False,
-             header=None):  # fmt: skip
+def simulate(sim: Simulator, points, n_points: int, settings: RunSettings, *,
+             resume: ckpt.Checkpoint | None = None, header: dict | None = None):  # fmt: skip
     """Run ``sim`` at every point and replica: its initial states (or those of the
-    :class:`~jaxgran.sim.checkpoint.Checkpoint` ``resume``), ``equilibration`` mean free times,
-    the observables restarted, then ``collision_times`` τ, in chunks of ``chunk_collisions`` τ.
-    ``checkpoint`` is saved (with ``header``) after every chunk and on KeyboardInterrupt, which
-    is raised again. Returns (state, :class:`Timing`)."""
+    :class:`~jaxgran.sim.checkpoint.Checkpoint` ``resume``), ``settings.equilibration`` mean
+    free times, the observables restarted, then ``settings.duration`` τ, in chunks of
+    ``settings.chunk`` τ. ``settings.checkpoint`` is saved (with ``header``) after every chunk
+    and on KeyboardInterrupt, which is raised again. Returns (state, :class:`Timing`)."""
     t0 = time.perf_counter()
-    shown = Progress() if progress else None
-    n_equil = int(round(equilibration * sim.ticks_per_tau))
-    n_total = n_equil + int(round(collision_times * sim.ticks_per_tau))
-    chunk = max(1, int(round(chunk_collisions * sim.ticks_per_tau)))
-    start = lambda: initial_states(sim.init, points, n_points, replicas, key)
+    checkpoint = settings.checkpoint
+    shown = Progress() if settings.progress else None
+    n_equil = int(round(settings.equilibration * sim.ticks_per_tau))
+    n_total = n_equil + int(round(settings.duration * sim.ticks_per_tau))
+    chunk = max(1, int(round(settings.chunk * sim.ticks_per_tau)))
+    start = lambda: initial_states(sim.init, points, n_points, settings.replicas, settings.key)
     if resume is None:
         state, done = start(), 0
     else:
@@ -166,7 +168,7 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
         if done > n_total:
             raise ValueError(
                 f"the checkpoint {resume.path} is {done} ticks into its run, past the "
-                f"collision_times={collision_times:g} asked for ({n_total} ticks)"
+                f"duration={settings.duration:g} asked for ({n_total} ticks)"
             )
         try:  # before any engine indexes memory with what the file says
             sim.check(jax.device_get(state), points, done, n_equil if done >= n_equil else 0)
@@ -203,67 +205,80 @@ def simulate(sim: Simulator, points, n_points, *, replicas, key, equilibration,
     return state, timing
 
 
-def run(name, p, *, configure, simulator, ticks, lags_per_tick, options, replicas, key,
-        equilibration, collision_times, chunk_collisions, checkpoint, resume, lags,
-        progress, max_lag=None):  # fmt: skip
-    """What a simulator's ``run`` does whatever the simulator: check the arguments, take the lag
-    grid (and refuse other options) from the checkpoint ``resume``, build the config with
-    ``configure(points, max_lag=…, lags=…)``, then :func:`simulate` ``simulator(config)``.
-    ``ticks`` = (the config's name for ticks per mean free time, its value); the longest MSD lag
-    is ``max_lag`` mean free times, or by default ``lags_per_tick`` of the run; ``options`` go
-    into the checkpoints' header as they are.
-    Returns (points, n_points, config, state, :class:`Timing`)."""
-    points, n_points = batch_points(p, replicas, collision_times, equilibration)
-    tick_name, ticks_per_tau = ticks
+@dataclass(frozen=True)
+class Spec:
+    """A simulator, as :func:`run` applies the one driver to it.
+
+    ``name``: the package ``jaxgran.sim.<name>`` of its engines, and the checkpoints'
+    simulator; ``options``: the frozen dataclass of its own options (sizes, the model's knobs;
+    fields made with :func:`~.settings.setting`); ``ticks``: the field of ``options`` that is
+    ticks (steps, samples) per mean free time; ``lag_fraction``: the longest MSD lag by
+    default, a fraction of the run; ``configure(points, options, max_lag=, lags=)``: the
+    static config, its arguments checked; ``simulator(config, engine)``: the
+    :class:`Simulator`; ``measure(state, config)``: the observables of a point's state;
+    ``engines(options)``: (the engines able to run them, None: all; why not the others);
+    ``check(state, config)``: raise after a run that is invalid; ``theory(config)``: a
+    function of a point giving the theory the results carry beside the first Sonine."""
+
+    name: str
+    options: type
+    ticks: str
+    lag_fraction: float
+    configure: Callable
+    simulator: Callable
+    measure: Callable
+    engines: Callable = lambda options: (None, None)
+    check: Callable | None = None
+    theory: Callable | None = None
+
+
+def run(spec: Spec, p, settings: RunSettings, options) -> tuple[list[dict], Any, Any]:
+    """What every simulator's ``run`` does: check the arguments, take the lag grid (and refuse
+    other options) from the checkpoint ``settings.resume``, build the config, :func:`simulate`
+    the spec's simulator, :meth:`Spec.check` the final state. The longest MSD lag is
+    ``settings.max_lag`` mean free times, or by default ``spec.lag_fraction`` of the run; the
+    checkpoints' header holds the settings and ``options`` (:func:`~.settings.header_options`).
+    Returns ``(results, state, config)``: :func:`results` per point (with ``spec.theory``)."""
+    only, why = spec.engines(options)
+    engine = check_engine(settings.engine, only, why=why)
+    points, n_points = batch_points(p)
+    ticks_name, ticks_per_tau = spec.ticks, getattr(options, spec.ticks)
+    duration, lags = settings.duration, settings.lags
     # a given lag grid needs no two lags of the run's own grid, but still a run that can finish
-    _check_run_length(collision_times, ticks_per_tau, tick_name, lags_per_tick, lags is None)
-    longest = longest_lag(collision_times, ticks_per_tau, lags_per_tick)
-    if max_lag is not None and lags is None:
-        if not 0 < max_lag <= collision_times:
-            raise ValueError(
-                f"max_lag must be in (0, collision_times={collision_times:g}] mean free times, "
-                f"got {max_lag!r}"
-            )
-        longest = max(int(round(max_lag * ticks_per_tau)), 2)
-    if checkpoint is not None:  # before the run, not at its first chunk
-        check_writable(checkpoint, "checkpoint")
-    saved = None if resume is None else ckpt.load(resume, name)
-    if saved is not None and lags is None:  # the grid was made for the saved collision_times
+    _check_run_length(duration, ticks_per_tau, ticks_name, spec.lag_fraction, lags is None)
+    longest = longest_lag(duration, ticks_per_tau, spec.lag_fraction)
+    if settings.max_lag is not None and lags is None:
+        longest = max(int(round(settings.max_lag * ticks_per_tau)), 2)
+    if settings.checkpoint is not None:  # before the run, not at its first chunk
+        check_writable(settings.checkpoint, "checkpoint")
+    saved = None
+    if settings.resume is not None:
+        saved = ckpt.load(settings.resume, spec.name, spec.options)
+    if saved is not None and lags is None:  # the grid was made for the saved duration
         try:
-            ticks_saved = float(saved.options["collision_times"]) * ticks_per_tau
+            ticks_saved = float(saved.options["duration"]) * ticks_per_tau
             lags = check_lags(saved.options["lags"], ticks_saved)
         except ValueError as err:
             raise ValueError(f"{saved.path}: the checkpoint's {err}") from None
     elif lags is not None:
-        lags = check_lags(lags, float(collision_times) * ticks_per_tau)
-    config = configure(points, max_lag=longest, lags=lags)
-    header = ckpt.run_header(
-        name, points, replicas=replicas, key=key, equilibration=equilibration,
-        collision_times=collision_times, chunk_collisions=chunk_collisions, lags=config.lags,
-        **{tick_name: ticks_per_tau}, **options,
-    )  # fmt: skip
+        lags = check_lags(lags, float(duration) * ticks_per_tau)
+    config = spec.configure(points, options, max_lag=longest, lags=lags)
+    settings = replace(settings, engine=engine, lags=tuple(config.lags))
+    header = ckpt.run_header(spec.name, points, **header_options(settings, options))
     if saved is not None:
         saved.check(header)
     if _CHECKING.get():  # before the memory check: the run may be meant for a bigger machine
         raise Checked(config)
-    state_size = replicas * n_points * (config.particles + config.tracers) * 400
-    check_memory(state_size, f"the {name.upper()} state")
+    state_size = settings.replicas * n_points * (config.particles + config.tracers) * 400
+    check_memory(state_size, f"the {spec.name.upper()} state")
     with unchecked():  # the points are checked: programs with no run-time check, kept on disk
-        state, timing = simulate(
-            simulator(config),
-            points,
-            n_points,
-            replicas=replicas,
-            key=key,
-            equilibration=equilibration,
-            collision_times=collision_times,
-            chunk_collisions=chunk_collisions,
-            checkpoint=checkpoint,
-            resume=saved,
-            progress=progress,
-            header=header,
-        )
-    return points, n_points, config, state, timing
+        sim = spec.simulator(config, engine)
+        state, timing = simulate(sim, points, n_points, settings, resume=saved, header=header)
+    if spec.check is not None:
+        spec.check(state, config)
+    theory = None if spec.theory is None else spec.theory(config)
+    measure = lambda si: spec.measure(si, config)  # noqa: E731
+    return results(state, points, n_points, measure, timing, engine, theory), state, config
 
 
 _CHECKING = contextvars.ContextVar("jaxgran_sim_checking", default=False)
@@ -343,49 +358,44 @@ def results(state, points, n_points, measure, timing: Timing, engine, extra=None
     return out
 
 
-def batch_points(p, replicas, collision_times, equilibration):
-    """Check a run's arguments; the parameter point(s) of ``p`` as 1-D NumPy fields."""
-    from ..checks import check_params, require
+def batch_points(p):
+    """Check a run's parameters; the parameter point(s) of ``p`` as 1-D NumPy fields."""
+    from ..checks import check_params
 
     p = check_params(p)
     points = jax.tree_util.tree_map(lambda x: np.atleast_1d(np.asarray(x, dtype=float)), p)
     n_points = max(np.size(x) for x in jax.tree_util.tree_leaves(points))
     points = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (n_points,)).copy(), points)
-    require(collision_times, lambda x, xp: x > 0, "collision_times must be > 0")
-    require(equilibration, lambda x, xp: x >= 0, "equilibration must be >= 0")
-    if replicas < 1:
-        raise ValueError(f"replicas must be >= 1, got {replicas}")
     return points, n_points
 
 
 MAX_TICKS = 10**9  # a run past this many steps or samples would take weeks on any machine
 
 
-def longest_lag(collision_times, ticks_per_tau, lags_per_tick):
-    """The longest MSD lag, ``lags_per_tick`` × the ticks of ``collision_times`` τ of
-    ``ticks_per_tau`` ticks each (0 for a run without end, which :func:`_check_run_length`
-    refuses)."""
-    ticks = float(collision_times) * ticks_per_tau
-    return int(ticks * lags_per_tick) if math.isfinite(ticks) else 0
+def longest_lag(duration, ticks_per_tau, lag_fraction):
+    """The longest MSD lag, ``lag_fraction`` × the ticks of ``duration`` τ of ``ticks_per_tau``
+    ticks each (0 for a run without end, which :func:`_check_run_length` refuses)."""
+    ticks = float(duration) * ticks_per_tau
+    return int(ticks * lag_fraction) if math.isfinite(ticks) else 0
 
 
-def _check_run_length(collision_times, ticks_per_tau, name, lags_per_tick, two_lags=True):
+def _check_run_length(duration, ticks_per_tau, name, lag_fraction, two_lags=True):
     """Refuse, before anything is compiled, a run too long to finish or (``two_lags``) too
     short for an MSD of two lags."""
     if not isinstance(ticks_per_tau, (int, np.integer)) or ticks_per_tau > 10**4:
         raise ValueError(f"{name} must be an integer in [1, 10000], got {ticks_per_tau!r}")
     if ticks_per_tau < 1:
         return  # make_config says why
-    ticks = float(collision_times) * ticks_per_tau
+    ticks = float(duration) * ticks_per_tau
     if not math.isfinite(ticks) or ticks > MAX_TICKS:
         raise ValueError(
-            f"collision_times={collision_times:g} with {name}={ticks_per_tau} is {ticks:.3g} "
+            f"duration={duration:g} with {name}={ticks_per_tau} is {ticks:.3g} "
             f"ticks, more than the {MAX_TICKS:.0e} a run can finish"
         )
-    if two_lags and int(ticks * lags_per_tick) < 2:
-        shortest = 2 / (lags_per_tick * ticks_per_tau)
+    if two_lags and int(ticks * lag_fraction) < 2:
+        shortest = 2 / (lag_fraction * ticks_per_tau)
         raise ValueError(
-            f"collision_times={collision_times:g} is too short for an MSD of two lags "
+            f"duration={duration:g} is too short for an MSD of two lags "
             f"(at least {shortest:g} mean free times with {name}={ticks_per_tau})"
         )
 

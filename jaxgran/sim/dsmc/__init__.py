@@ -3,7 +3,7 @@
 Units: m = σ = 1, and Δ = Δ*(α) of Eq. (1.17), so that the predicted HSS temperature is
 T = mΔ²/(2Δ*²) = 1/2 (thermal speed v0 = 1); an elastic gas (α = 1, Δ = 0) keeps T = 1/2.
 The density enters only through the collision rates, n σ² = 4φ/π with the Enskog factors χ
-and χ0 (Eqs. 4.11, 4.12); there is no spatial grid. The time step is 1/``steps_per_collision``
+and χ0 (Eqs. 4.11, 4.12); there is no spatial grid. The time step is 1/``steps_per_tau``
 of the mean free time τ = 1/ν_c of the gas at that temperature, ν_c = √(2π) χ n σ v0.
 
 Collisions (no-time-counter majorant sampling). The Enskog collision rate of a pair is
@@ -38,15 +38,18 @@ predicts.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
+from typing import Any
 
 import jax
 import numpy as np
 
 from ...params import Params
 from .. import driver
-from ..driver import Simulator, results
-from ..engines import check_engine, engine_module, traced
+from ..driver import Simulator
+from ..engines import engine_module, traced
 from ..observables import common_observables
+from ..settings import RunSettings, setting, signature, split
 from .jax_engine import step
 from .state import (
     BINS,
@@ -61,8 +64,8 @@ from .state import (
     model,
 )
 
-__all__ = ["Config", "Model", "State", "advance", "init", "make_config", "measure", "model",
-           "run", "step"]  # fmt: skip
+__all__ = ["SPEC", "Config", "Model", "Options", "State", "advance", "init", "make_config",
+           "measure", "model", "run", "step"]  # fmt: skip
 
 
 def advance(s: State, config: Config, n_steps, engine=None) -> State:
@@ -121,7 +124,7 @@ def _collisions(s: State) -> int:
     return int(np.sum(s.tally.collisions_gg) + np.sum(s.tally.collisions_tg))
 
 
-def simulator(config: Config, engine=None) -> Simulator:
+def simulator(config: Config, engine: str | None = None) -> Simulator:
     """The DSMC as the driver sees it, with ``engine`` ("numba", "jax"; None: the default for
     this machine's JAX backend)."""
     return driver.simulator(
@@ -139,55 +142,62 @@ def simulator(config: Config, engine=None) -> Simulator:
     )
 
 
-def run(
-    p: Params,
-    *,
-    key=0,
-    replicas=1,
-    collision_times=200.0,
-    equilibration=20.0,
-    particles=4000,
-    tracers=400,
-    kick=False,
-    steps_per_collision=50,
-    chunk_collisions=10.0,
-    progress=False,
-    checkpoint=None,
-    resume=None,
-    lags=None,
-    max_lag=None,
-    engine=None,
-):
+@dataclass(frozen=True)
+class Options:
+    """The DSMC's own run options (beside :class:`~jaxgran.sim.settings.RunSettings`): the
+    sizes, the single tracer that kicks, and the time steps per mean free time. Checked by
+    :func:`make_config`."""
+
+    particles: int = setting(4000, "gas particles N")
+    tracers: int = setting(400, "tracers N0")
+    kick: bool = setting(False, "the tracer also kicks its partners (needs --tracers 1)")
+    steps_per_tau: int = setting(50, "time steps per mean free time", old="steps_per_collision")
+
+
+def _configure(points, options: Options, **lags) -> Config:
+    o = options
+    return make_config(points, particles=o.particles, tracers=o.tracers, kick=o.kick,
+                       steps_per_collision=o.steps_per_tau, **lags)  # fmt: skip
+
+
+SPEC = driver.Spec(
+    name="dsmc",
+    options=Options,
+    ticks="steps_per_tau",
+    lag_fraction=1 / 2,
+    configure=_configure,
+    # looked up when called: a test (or a tool) may wrap the module's simulator
+    simulator=lambda config, engine: simulator(config, engine),
+    measure=lambda state, config: measure(state, config),
+)
+"""The DSMC as the one driver runs it (:func:`jaxgran.sim.driver.run`)."""
+
+
+def run(p: Params, **kwargs: Any) -> tuple[list[dict], State, Config]:
     """Run the DSMC at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points)
-    for ``equilibration`` then ``collision_times`` mean free times, ``replicas`` independent
-    replicas per point, in chunks of ``chunk_collisions`` mean free times, by ``engine``
-    ("numba", "jax"; default numba on a CPU, jax on an accelerator). Returns
-    ``(results, state, config)``; ``results`` is a list (one dict per point) of
-    :func:`measure` outputs plus ``theory_D0`` (first Sonine, Eq. 4.4) and the timing
-    (:func:`jaxgran.sim.driver.results`: ``wall_s``, ``startup_s``, ``equilibration_s``,
-    ``collisions_per_s`` over
-    the sampling phase).
+    for ``equilibration`` then ``duration`` mean free times, ``replicas`` independent
+    replicas per point, in chunks of ``chunk`` mean free times, by ``engine``
+    ("numba", "jax"; default numba on a CPU, jax on an accelerator): the keyword arguments are
+    the fields of :class:`~jaxgran.sim.settings.RunSettings` and :class:`Options` (the old
+    names ``collision_times``, ``chunk_collisions``, ``steps_per_collision`` still work, with a
+    ``DeprecationWarning``). Returns ``(results, state, config)``; ``results`` is a list (one
+    dict per point) of :func:`measure` outputs plus ``theory_D0`` (first Sonine, Eq. 4.4) and
+    the timing (:func:`jaxgran.sim.driver.results`: ``wall_s``, ``startup_s``,
+    ``equilibration_s``, ``collisions_per_s`` over the sampling phase).
 
     ``checkpoint``: file written after every chunk (and on KeyboardInterrupt, which is then
     raised again);
     ``resume``: continue from such a file, giving results identical to an uninterrupted run.
     The run's arguments must be those of the checkpoint (``ValueError`` naming the first that
-    differs), except ``collision_times``, which may be extended; the lag grid stays the
+    differs), except ``duration``, which may be extended; the lag grid stays the
     checkpoint's. ``max_lag``: the longest MSD lag in mean free times (default half the run).
     See :mod:`jaxgran.sim.checkpoint` for the format (no pickle).
     """
-    engine = check_engine(engine)
-    configure = lambda points, **lag: make_config(  # noqa: E731
-        points, particles=particles, tracers=tracers, kick=kick,
-        steps_per_collision=steps_per_collision, **lag,
-    )  # fmt: skip
-    points, n_points, config, state, timing = driver.run(
-        "dsmc", p, configure=configure, simulator=lambda c: simulator(c, engine),
-        ticks=("steps_per_collision", steps_per_collision), lags_per_tick=1 / 2,
-        options=dict(particles=particles, tracers=tracers, kick=kick, engine=engine),
-        replicas=replicas, key=key, equilibration=equilibration,
-        collision_times=collision_times, chunk_collisions=chunk_collisions,
-        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress, max_lag=max_lag,
-    )  # fmt: skip
-    out = results(state, points, n_points, lambda si: measure(si, config), timing, engine)
-    return out, state, config
+    settings, options = split(kwargs, RunSettings, Options, where="dsmc.run")
+    return driver.run(SPEC, p, settings, options)
+
+
+# help(run) and the campaigns' option lists read the fields as keyword arguments
+run.__signature__ = signature(  # type: ignore[attr-defined]
+    RunSettings, Options, returns="tuple[list[dict], State, Config]"
+)

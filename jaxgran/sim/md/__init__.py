@@ -25,7 +25,7 @@ Two engines advance the same :class:`State` (:func:`advance`): ``"numba"``
 (:mod:`.numba_engine`, the default on a CPU: each replica's events one after the other, the
 replicas in parallel threads) and ``"jax"`` (:mod:`.jax_engine`: traceable, one ``vmap``-ped
 event per replica per loop iteration, the default on an accelerator). Every
-1/``samples_per_collision`` mean free time the tracer positions are sampled into the MSD
+1/``samples_per_tau`` mean free time the tracer positions are sampled into the MSD
 (the same lag grid and time origins as the DSMC), with the gas and tracer temperatures and
 kurtosis (a2, b2), and the collisional virial W = Σ r_ij·Δp_i that gives the pressure; at each
 time origin, the radial profiles of the gas around the tracers and around a few gas
@@ -58,6 +58,8 @@ parameter and its range, a density whose lattice start does not fit, too small a
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import jax
 import numpy as np
@@ -65,9 +67,10 @@ import numpy as np
 from ... import gas
 from ...params import Params
 from .. import driver
-from ..driver import Simulator, results
-from ..engines import check_engine, engine_module, traced
+from ..driver import Simulator
+from ..engines import engine_module, traced
 from ..observables import common_observables, green_kubo, kurtosis, standard_error
+from ..settings import RunSettings, setting, signature, split
 from .jax_engine import step
 from .state import (
     Config,
@@ -85,9 +88,9 @@ from .state import (
     positions,
 )
 
-__all__ = ["Config", "Model", "State", "advance", "cloud_profiles", "column_profiles",
-           "column_sums", "from_positions", "init", "make_config", "measure", "min_gap", "model",
-           "per_particle", "positions", "run", "step"]  # fmt: skip
+__all__ = ["SPEC", "Config", "Model", "Options", "State", "advance", "cloud_profiles",
+           "column_profiles", "column_sums", "from_positions", "init", "make_config", "measure",
+           "min_gap", "model", "per_particle", "positions", "run", "step"]  # fmt: skip
 
 SQRT_2PI = math.sqrt(2.0 * math.pi)
 
@@ -125,7 +128,7 @@ def _collisions(s: State) -> int:
     return int(np.sum(t.collisions_gg) + np.sum(t.collisions_tg) + np.sum(t.collisions_tt))
 
 
-def simulator(config: Config, engine=None) -> Simulator:
+def simulator(config: Config, engine: str | None = None) -> Simulator:
     """The MD as the driver sees it, with ``engine`` ("numba", "jax"; None: the default for
     this machine's JAX backend)."""
     return driver.simulator(
@@ -277,33 +280,100 @@ def measure(s: State, config: Config, fit_from: float = 0.2) -> dict:
     )  # fmt: skip
 
 
-def run(
-    p: Params,
-    *,
-    key=0,
-    replicas=1,
-    collision_times=200.0,
-    equilibration=20.0,
-    particles=4000,
-    tracers=4,
-    samples_per_collision=10,
-    chunk_collisions=10.0,
-    progress=False,
-    checkpoint=None,
-    resume=None,
-    lags=None,
-    max_lag=None,
-    occupancy=1.0,
-    engine=None,
-    gravity=None,
-    height=None,
-):
+def _gravity_stored(gravity):
+    return float(gravity or 0.0)
+
+
+@dataclass(frozen=True)
+class Options:
+    """The MD's own run options (beside :class:`~jaxgran.sim.settings.RunSettings`): the sizes,
+    the cells' occupancy, the samples per mean free time, and gravity between walls. Checked
+    by :func:`make_config` (and the run: fewer tracers than gas particles)."""
+
+    particles: int = setting(4000, "gas particles N")
+    tracers: int = setting(4, "tracers N0")
+    samples_per_tau: int = setting(10, "MSD and temperature samples per mean free time",
+                                   old="samples_per_collision")  # fmt: skip
+    occupancy: float = setting(1.0, "mean particles per cell slot (make_config)", cli=False)
+    gravity: float | None = setting(None, "G = m g sigma / T_HSS: sigma/G is the gas's scale "
+                                    "height at the predicted temperature", cli=False,
+                                    stored=_gravity_stored)  # fmt: skip
+    height: float | None = setting(None, "the walls' distance in sigma (default: a square "
+                                   "box, H = sqrt(N / density))", cli=False, null=True)  # fmt: skip
+
+
+def _configure(points, options: Options, **lags) -> Config:
+    o = options
+    config = make_config(points, particles=o.particles, tracers=o.tracers, occupancy=o.occupancy,
+                         samples_per_collision=o.samples_per_tau, gravity=o.gravity,
+                         height=o.height, **lags)  # fmt: skip
+    if o.tracers >= o.particles:
+        raise ValueError(
+            f"tracers must be fewer than the gas particles (a tracer limit), got {o.tracers} "
+            f"tracers and {o.particles} particles"
+        )
+    return config
+
+
+def _engines(options: Options):
+    return _engines_for(options.gravity is not None), "gravity"
+
+
+def _check(state: State, config: Config) -> None:
+    overflow, stalls = int(np.sum(state.health.overflow)), int(np.sum(state.health.stalls))
+    if overflow or stalls:
+        raise RuntimeError(
+            f"invalid MD run: {overflow} cell overflow(s) (raise "
+            f"capacity={config.capacity} via make_config), {stalls} "
+            f"interval(s) past max_events={config.max_events}"
+        )
+
+
+def _theory(config: Config):
+    from ...transport import D0
+
+    def theory(pi):
+        ds = gas.delta_star(pi.alpha)
+        phi_total = total_solid_fraction(pi.phi, pi.size_ratio, config)
+        return dict(
+            # p* over all disks (measure) against Eq. 1.16 at their packing; and at the gas's
+            theory_p_star=float(gas.pressure(pi.alpha, ds, phi_total)),
+            theory_p_star_gas=float(gas.pressure(pi.alpha, ds, pi.phi)),
+            theory_delta_star=float(ds),  # Eq. 1.17
+            # theory_D0 (results) is the tracer limit at the gas density, as in the paper's
+            # figures; a tracer that is mechanically a gas particle sees all disks
+            theory_D0_total=float(D0(pi.replace(phi=phi_total))),  # Eq. 4.4
+        )
+
+    return theory
+
+
+SPEC = driver.Spec(
+    name="md",
+    options=Options,
+    ticks="samples_per_tau",
+    lag_fraction=1 / 4,  # a quarter of the run: long lags have few independent origins
+    configure=_configure,
+    # looked up when called: a test (or a tool) may wrap the module's simulator
+    simulator=lambda config, engine: simulator(config, engine),
+    measure=lambda state, config: measure(state, config),
+    engines=_engines,
+    check=_check,
+    theory=_theory,
+)
+"""The MD as the one driver runs it (:func:`jaxgran.sim.driver.run`)."""
+
+
+def run(p: Params, **kwargs: Any) -> tuple[list[dict], State, Config]:
     """Run the MD at the parameter point(s) ``p`` (fields scalar or 1-D arrays of points,
-    φ > 0) for ``equilibration`` then ``collision_times`` mean free times τ, ``replicas``
-    independent replicas per point, in chunks of ``chunk_collisions`` τ, by ``engine``
+    φ > 0) for ``equilibration`` then ``duration`` mean free times τ, ``replicas``
+    independent replicas per point, in chunks of ``chunk`` τ, by ``engine``
     (:func:`advance`): "numba" (the default on a CPU; the replicas in parallel threads) or "jax"
     (one compiled lockstep loop, split over the local devices; the default on an
-    accelerator); both process the same events.
+    accelerator); both process the same events. The keyword arguments are the fields of
+    :class:`~jaxgran.sim.settings.RunSettings` and :class:`Options` (the old names
+    ``collision_times``, ``chunk_collisions``, ``samples_per_collision`` still work, with a
+    ``DeprecationWarning``).
     Returns ``(results, state, config)``: one dict per point of
     :func:`measure` outputs plus ``theory_D0`` (Eq. 4.4, the tracer limit at the gas
     density), ``theory_D0_total`` (the same at the area fraction φ_tot of all disks,
@@ -320,51 +390,11 @@ def run(
     of such a run resumes with the same ``gravity`` and ``height`` only.
     The results then hold ``gravity`` and ``wall_hits``; p* (from the virial of the pair
     collisions alone) is not a pressure there."""
-    engine = check_engine(engine, _engines_for(gravity is not None), why="gravity")
+    settings, options = split(kwargs, RunSettings, Options, where="md.run")
+    return driver.run(SPEC, p, settings, options)
 
-    def configure(points, **lag):
-        config = make_config(points, particles=particles, tracers=tracers, occupancy=occupancy,
-                             samples_per_collision=samples_per_collision, gravity=gravity,
-                             height=height, **lag)  # fmt: skip
-        if tracers >= particles:
-            raise ValueError(
-                f"tracers must be fewer than the gas particles (a tracer limit), got {tracers} "
-                f"tracers and {particles} particles"
-            )
-        return config
 
-    points, n_points, config, state, timing = driver.run(
-        "md", p, configure=configure, simulator=lambda c: simulator(c, engine),
-        ticks=("samples_per_collision", samples_per_collision),
-        lags_per_tick=1 / 4,  # a quarter of the run: long lags have few independent origins
-        options=dict(particles=particles, tracers=tracers, occupancy=occupancy, engine=engine,
-                     gravity=float(gravity or 0.0), height=height),
-        replicas=replicas, key=key, equilibration=equilibration,
-        collision_times=collision_times, chunk_collisions=chunk_collisions,
-        checkpoint=checkpoint, resume=resume, lags=lags, progress=progress, max_lag=max_lag,
-    )  # fmt: skip
-    overflow, stalls = int(np.sum(state.health.overflow)), int(np.sum(state.health.stalls))
-    if overflow or stalls:
-        raise RuntimeError(
-            f"invalid MD run: {overflow} cell overflow(s) (raise "
-            f"capacity={config.capacity} via make_config), {stalls} "
-            f"interval(s) past max_events={config.max_events}"
-        )
-
-    from ...transport import D0
-
-    def theory(pi):
-        ds = gas.delta_star(pi.alpha)
-        phi_total = total_solid_fraction(pi.phi, pi.size_ratio, config)
-        return dict(
-            # p* over all disks (measure) against Eq. 1.16 at their packing; and at the gas's
-            theory_p_star=float(gas.pressure(pi.alpha, ds, phi_total)),
-            theory_p_star_gas=float(gas.pressure(pi.alpha, ds, pi.phi)),
-            theory_delta_star=float(ds),  # Eq. 1.17
-            # theory_D0 (results) is the tracer limit at the gas density, as in the paper's
-            # figures; a tracer that is mechanically a gas particle sees all disks
-            theory_D0_total=float(D0(pi.replace(phi=phi_total))),  # Eq. 4.4
-        )
-
-    out = results(state, points, n_points, lambda si: measure(si, config), timing, engine, theory)
-    return out, state, config
+# help(run) and the campaigns' option lists read the fields as keyword arguments
+run.__signature__ = signature(  # type: ignore[attr-defined]
+    RunSettings, Options, returns="tuple[list[dict], State, Config]"
+)
