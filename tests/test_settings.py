@@ -31,7 +31,6 @@ OLD = {"collision_times": "duration", "chunk_collisions": "chunk"}
         (dict(duration=True), "duration must be a number"),
         (dict(chunk=0), "chunk must be a number of mean free times > 0"),
         (dict(max_lag=0.0), r"max_lag must be in \(0, duration=200\] mean free times"),
-        (dict(duration=5.0, max_lag=6.0), r"max_lag must be in \(0, duration=5\]"),
         (dict(lags=3), "lags must be a sequence of integers, got 3"),
     ],
 )

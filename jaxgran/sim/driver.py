@@ -248,6 +248,11 @@ def run(spec: Spec, p, settings: RunSettings, options) -> tuple[list[dict], Any,
     _check_run_length(duration, ticks_per_tau, ticks_name, spec.lag_fraction, lags is None)
     longest = longest_lag(duration, ticks_per_tau, spec.lag_fraction)
     if settings.max_lag is not None and lags is None:
+        if settings.max_lag > duration:
+            raise ValueError(
+                f"max_lag must be in (0, duration={duration:g}] mean free times, "
+                f"got {settings.max_lag!r}"
+            )
         longest = max(int(round(settings.max_lag * ticks_per_tau)), 2)
     if settings.checkpoint is not None:  # before the run, not at its first chunk
         check_writable(settings.checkpoint, "checkpoint")

@@ -81,8 +81,9 @@ class RunSettings:
     | ``resume`` | a checkpoint to continue from (its options; ``duration`` may change) | |
     | ``progress`` | a progress line on stderr | |
 
-    ``ValueError`` naming the field and its valid range for a value outside it (the engine
-    and the lag grid are checked by the run, which knows the simulator and its ticks).
+    ``ValueError`` naming the field and its valid range for a value outside it (the engine,
+    the lag grid and ``max_lag`` ≤ ``duration`` are checked by the run, which knows the
+    simulator and its ticks, after the run's length).
     """
 
     replicas: int = setting(1, "independent replicas")
@@ -114,12 +115,9 @@ class RunSettings:
                                 valid="a number of mean free times > 0"))  # fmt: skip
         put("chunk", _number("chunk", self.chunk, low=0.0, closed=False,
                              valid="a number of mean free times > 0"))  # fmt: skip
-        if self.max_lag is not None:
+        if self.max_lag is not None:  # ≤ duration: the run checks it, after the run's length
             valid = f"in (0, duration={self.duration:g}] mean free times"
-            lag = _number("max_lag", self.max_lag, low=0.0, closed=False, valid=valid)
-            if lag > self.duration:
-                raise ValueError(f"max_lag must be {valid}, got {self.max_lag!r}")
-            put("max_lag", lag)
+            put("max_lag", _number("max_lag", self.max_lag, low=0.0, closed=False, valid=valid))
         if self.lags is not None and not isinstance(self.lags, tuple):
             try:
                 put("lags", tuple(self.lags))
