@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import warnings
@@ -14,7 +15,8 @@ from .simulate import _from_checkpoint  # noqa: F401  (tests and tools read a re
 from .theory import _trusted  # noqa: F401
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command (each subcommand's ``run`` set as its default)."""
     parser = _Parser(prog="jaxgran", description="Tracer diffusion in the Δ-model granular gas.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     theory.add_commands(sub)
@@ -69,7 +71,7 @@ def _one_line(err):
     return text if len(text) < 1000 else text[:1000] + " …"
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Run the command line; every expected failure is one line on stderr and exit status 2,
     Ctrl-C exits 130 (after the run's checkpoint, if any, is saved)."""
     _use_all_cores()
@@ -93,7 +95,7 @@ def main(argv=None):
         if saved and os.path.isfile(saved):
             sys.stderr.write(
                 f"\njaxgran: interrupted; state saved to {saved}: continue with "
-                f"jaxgran {args.command} --resume {saved}\n"
+                f"jaxgran {getattr(args, 'command', '')} --resume {saved}\n"
             )
         else:
             sys.stderr.write("\njaxgran: interrupted\n")

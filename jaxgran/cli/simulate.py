@@ -93,7 +93,7 @@ def explicit(argv) -> set[str]:
     return {names.get(t, t) for t in typed}
 
 
-def _from_checkpoint(args, simulator):
+def _from_checkpoint(args: argparse.Namespace, simulator: str) -> float:
     """Fill ``args`` from the checkpoint ``args.resume``; refuse an option given on the command
     line that disagrees with it (all but --duration, which may be extended)."""
     from ..gas import solid_fraction
