@@ -200,3 +200,26 @@ def jax_leaves(state):
     import jax
 
     return [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
+
+
+def test_the_cli_options_are_the_fields():
+    """dsmc, md and segregation offer one option per field with ``cli`` (and its old name,
+    hidden), with the field's default; nothing else of the run settings is typed there."""
+    from dataclasses import fields
+
+    from jaxgran.sim.settings import flag
+
+    parser = cli.build_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    for name, spec in (("dsmc", dsmc.SPEC), ("md", md.SPEC), ("segregation", md.SPEC)):
+        actions = {o: a for a in commands[name]._actions for o in a.option_strings}
+        for f in (*fields(RunSettings), *fields(spec.options)):
+            if not f.metadata["cli"]:
+                continue
+            action = actions[flag(f)]
+            assert action.dest == f.name
+            if not (name == "segregation" and f.name == "tracers"):  # its own default, 40
+                assert action.default == f.default, (name, f.name)
+            if f.metadata["old"]:
+                assert actions["--" + f.metadata["old"].replace("_", "-")].dest == f.name
+    assert commands["segregation"].get_default("tracers") == 40
