@@ -116,9 +116,9 @@ SEG = ["segregation", "--alpha", "0.9", "--mass-ratio", "2", "--size-ratio", "1.
        "--json"]  # fmt: skip
 
 
-def test_cli_segregation_json_and_resume(tmp_path):
-    """The JSON, and a run extended from its checkpoint equals the same seed's straight run."""
-    a = run_cli(*SEG, "--collision-times", "20")
+def test_cli_segregation_json():
+    """The JSON of ``jaxgran segregation``."""
+    a = run_cli(*SEG, "--duration", "20")
     assert a.returncode == 0, a.stderr
     r = json.loads(a.stdout)
     bins = len(r["y"])
@@ -130,11 +130,17 @@ def test_cli_segregation_json_and_resume(tmp_path):
     for k in ("phi_bulk", "gamma0", "T_flatness", "collisions_per_s", "wall_s", "startup_s"):
         assert np.isfinite(r[k])
     np.testing.assert_allclose(np.sum(r["n"]) * 1.0 * 300 / (0.05 * 30), 300, rtol=1e-9)
+
+
+@pytest.mark.slow  # three runs; the MD's resume in gravity is test_gravity's by default
+def test_cli_segregation_resume(tmp_path):
+    """A run extended from its checkpoint equals the same seed's straight run."""
+    r = json.loads(run_cli(*SEG, "--duration", "20").stdout)
     saved = tmp_path / "seg.npz"
     # extended at a chunk's end (10 τ, the CLI's chunks): the same chunks as straight through
-    half = run_cli(*SEG, "--collision-times", "10", "--checkpoint", str(saved))
+    half = run_cli(*SEG, "--duration", "10", "--checkpoint", str(saved))
     assert half.returncode == 0, half.stderr
-    resumed = run_cli("segregation", "--resume", str(saved), "--collision-times", "20", "--json")
+    resumed = run_cli("segregation", "--resume", str(saved), "--duration", "20", "--json")
     assert resumed.returncode == 0, resumed.stderr
     resumed = json.loads(resumed.stdout)
     assert resumed["slope"] == r["slope"] and resumed["n0"] == r["n0"]

@@ -14,6 +14,8 @@ from jaxgran.collisions import collide_gas, collide_tracer
 from jaxgran.sim.dsmc import jax_engine
 
 ENGINES = ["numba", "jax"]
+# statistics of the JAX engine with -m slow (its events are the numba engine's, tested here)
+STATISTICS = ["numba", pytest.param("jax", marks=pytest.mark.slow)]
 _jax_advance = jax.jit(dsmc.advance, static_argnums=(1, 2))  # engine="jax"
 
 
@@ -126,7 +128,7 @@ def long_step(kick, carry, key):
     return s, cfg, rounds, (w, w0), n, candidates
 
 
-@pytest.mark.parametrize("kick", [False, True])
+@pytest.mark.parametrize("kick", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_same_candidates_as_a_sequential_loop(kick):
     """The parallel rounds give exactly the result of processing the slots one by one."""
     s, cfg, (vel, tally, carry), (w, w0), n, candidates = long_step(kick, (0.7, 0.2), 6)
@@ -215,35 +217,21 @@ def test_numba_and_jax_engines_agree_in_distribution():
         assert abs(a.mean() - b.mean()) < 3 * se, (q, a.mean(), b.mean(), se)
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("engine", STATISTICS)
 def test_elastic_collision_frequency_is_enskog(engine):
-    res, _, _ = dsmc.run(
-        dilute(0.2, alpha=1.0),
-        particles=500,
-        tracers=8,
-        replicas=4,
-        collision_times=100,
-        equilibration=5,
-        engine=engine,
-    )
+    res, _, _ = dsmc.run(dilute(0.2, alpha=1.0), particles=500, tracers=8, replicas=4,
+                         duration=100, equilibration=5, engine=engine)  # fmt: skip
     r = res[0]
     enskog = math.sqrt(2 * math.pi) * jg.chi(jg.solid_fraction(0.2)) * 0.2 * math.sqrt(2 * r["T"])
     assert abs(r["collision_frequency"] / enskog - 1) < 0.02
     assert r["violations"] == 0
 
 
-@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("engine", STATISTICS)
 def test_steady_state_delta_star_and_gamma0(engine):
     p = dilute(alpha=0.8, size_ratio=2.0, mass_ratio=4.0)
-    res, _, _ = dsmc.run(
-        p,
-        particles=1000,
-        tracers=200,
-        replicas=2,
-        collision_times=100,
-        equilibration=20,
-        engine=engine,
-    )
+    res, _, _ = dsmc.run(p, particles=1000, tracers=200, replicas=2, duration=100,
+                         equilibration=20, engine=engine)  # fmt: skip
     r = res[0]
     assert abs(r["delta_star"] / jg.delta_star(0.8) - 1) < 0.03
     assert abs(r["gamma0"] / jg.gamma0(p) - 1) < 0.04
@@ -268,6 +256,7 @@ def test_elastic_tracer_diffusion_matches_first_sonine(engine):
     assert abs(r["D0"] / r["theory_D0"] - 1) < 0.05
 
 
+@pytest.mark.slow  # JAX-engine compiles; by default the numba batch test and the candidate kernels
 def test_same_seed_same_numbers_and_vmap_equals_separate_runs():
     p = dilute(alpha=0.7, lam=2.0)
     cfg = dsmc.make_config(p, particles=100, tracers=16, max_lag=50)
@@ -407,15 +396,12 @@ def test_dsmc_cli_json_and_seed():
 def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):
     import pandas as pd
 
-    from jaxgran import figures, sonine
+    from jaxgran import figures
 
     monkeypatch.setattr(figures.protocols, "SONINE_ORDER", 2)  # the converged columns: cheap
-    tiny = dict(particles=200, tracers=16, collision_times=10, equilibration=2)
+    tiny = dict(particles=200, tracers=16, duration=10, equilibration=2)
     figures.fig_simcaseI(str(tmp_path), **tiny)
-    figures.fig_simcaseII(str(tmp_path), **tiny)
-    figures.fig_msd_dsmc(str(tmp_path), **tiny)
-    for label in ("fig.simcaseI", "fig.simcaseII", "fig.MSD_dsmc"):
-        assert (tmp_path / f"{label}.png").stat().st_size > 1000
+    assert (tmp_path / "fig.simcaseI.png").stat().st_size > 1000
     one = pd.read_csv(tmp_path / "fig.simcaseI.csv")
     assert len(one) == 18
     for r in one.itertuples():
@@ -423,6 +409,20 @@ def test_dsmc_figures_write_their_numbers(tmp_path, monkeypatch):
         np.testing.assert_allclose(r.theory_D0, jg.D0(p), rtol=1e-12)
         ref = one[(one.lam == r.lam) & (one.alpha == 1.0)].iloc[0]
         np.testing.assert_allclose(r.ratio, r.D0 / ref.D0, rtol=1e-12)
+
+
+@pytest.mark.slow  # two more figures' runs; fig.simcaseI's by default
+def test_dsmc_figures_simcaseII_and_msd(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from jaxgran import figures, sonine
+
+    monkeypatch.setattr(figures.protocols, "SONINE_ORDER", 2)  # the converged columns: cheap
+    tiny = dict(particles=200, tracers=16, duration=10, equilibration=2)
+    figures.fig_simcaseII(str(tmp_path), **tiny)
+    figures.fig_msd_dsmc(str(tmp_path), **tiny)
+    for label in ("fig.simcaseII", "fig.MSD_dsmc"):
+        assert (tmp_path / f"{label}.png").stat().st_size > 1000
     two = pd.read_csv(tmp_path / "fig.simcaseII.csv")
     np.testing.assert_allclose(two.mass_ratio, two.size_ratio**2)
     r = two.iloc[0]  # the converged columns are sonine.solve's

@@ -13,10 +13,10 @@ PARAMS = list(jg.FIELDS)
 pytestmark = pytest.mark.xdist_group("figures")  # one worker runs the figures, once
 
 
-# the theory figures in this process, at the cheapest Sonine order with a correction (the
-# order-6 compile of fig.sonine_convergence, and fig_seg1/fig_seg1b's ~50 s of the same
-# marginal curves as fig_seg2/fig_seg3's, run with -m slow, in a real `jaxgran figures`)
-QUICK = ["fig1", "fig2", "fig3", "fig_seg2", "fig_seg3", "fig.sonine_convergence"]
+# one theory figure of each kind in this process, at the cheapest Sonine order with a
+# correction; the others (the same code at other parameters) and the order-6 compile of
+# fig.sonine_convergence run with -m slow, in a real `jaxgran figures`
+QUICK = ["fig2", "fig_seg2", "fig.sonine_convergence"]
 
 
 @pytest.fixture(scope="module")

@@ -145,6 +145,7 @@ def test_bad_input(kw, text):
         md.run(at(0.1), **{**dict(particles=100, tracers=2, collision_times=1), **kw})
 
 
+@pytest.mark.slow  # compiles the settled column's init; .ci/run runs it
 def test_bad_config_and_states_are_refused():
     p = at(0.1)
     with pytest.raises(ValueError, match="gravity needs the walls"):

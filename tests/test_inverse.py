@@ -70,6 +70,7 @@ def test_error_bars_are_calibrated_and_vmap_equals_separate_fits():
             np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=1e-7, atol=1e-10)
 
 
+@pytest.mark.slow  # a three-parameter fit's compile
 def test_a_parameter_the_data_do_not_see_is_flagged():
     """p* depends on α and φ only: α0 free gets an infinite error bar and a flag."""
     y = on_rows(lambda p: jg.coefficients(p)["pstar"], jg.Params(alpha=ALPHA, phi=0.1))
@@ -82,6 +83,7 @@ def test_a_parameter_the_data_do_not_see_is_flagged():
     assert any("alpha0 is not determined" in f for f in result.flags)
 
 
+@pytest.mark.slow  # a second optimizer's compile
 def test_adam_reaches_the_lbfgs_minimum():
     data = synthetic()
     data["D0"] = data["D0"] * (1 + 0.02 * np.sin(7 * ALPHA))  # a misfit: χ² > 0
@@ -90,6 +92,7 @@ def test_adam_reaches_the_lbfgs_minimum():
     np.testing.assert_allclose(float(b.values["lam"]), float(a.values["lam"]), rtol=1e-6)
 
 
+@pytest.mark.slow  # several starts' compiles
 def test_multistart_finds_the_minimum_from_a_far_start():
     result = jg.fit("D0", synthetic(), free="lam", base=BASE, init={"lam": 50.0}, starts=8)
     assert abs(float(result.values["lam"]) - 0.7) < 1e-8

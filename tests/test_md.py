@@ -91,7 +91,10 @@ def test_one_tracer_collision_eq_2_2_4bis():
     np.testing.assert_allclose(momentum(after, config), momentum(before, config), atol=1e-14)
 
 
-@pytest.mark.parametrize("alpha,n_sigma2", [(0.5, 0.4), (1.0, 0.2)])
+# (the inelastic case with -m slow: the collision rule is test_one_gas_collision's)
+@pytest.mark.parametrize(
+    "alpha,n_sigma2", [pytest.param(0.5, 0.4, marks=pytest.mark.slow), (1.0, 0.2)]
+)
 def test_no_overlap_and_conservation_over_1e5_events(alpha, n_sigma2):
     p = at(n_sigma2, alpha=alpha, alpha0=alpha, size_ratio=1.4, mass_ratio=2.0, lam=3.0)
     config = md.make_config(p, particles=300, tracers=4)
@@ -116,15 +119,8 @@ def test_elastic_pressure_and_collision_frequency_are_enskog():
     density nσ² = 0.4 (issue 30). p* is measured over all disks, so it is compared with
     Eq. 1.16 at their area fraction φ_tot = φ (N + N0)/N; at the gas's φ the gap was 0.9%.
     Measured: p* 2.17226 against 2.17277 (-0.02%; 2.15218 at the gas's φ, +0.93%)."""
-    res, _, _ = md.run(
-        at(0.4, alpha=1.0),
-        particles=1980,
-        tracers=20,
-        replicas=16,
-        collision_times=20,
-        equilibration=5,
-        key=1,
-    )
+    res, _, _ = md.run(at(0.4, alpha=1.0), particles=1980, tracers=20, replicas=16, duration=20,
+                       equilibration=5, key=1)  # fmt: skip
     r = res[0]
     phi = jg.solid_fraction(0.4)
     phi_total = phi * 2000 / 1980
@@ -151,20 +147,14 @@ def test_elastic_pressure_and_collision_frequency_are_enskog():
 
 
 def test_low_density_delta_star_is_eq_1_17():
-    res, _, _ = md.run(
-        at(0.05, alpha=0.8),
-        particles=400,
-        tracers=4,
-        replicas=4,
-        collision_times=60,
-        equilibration=20,
-        key=5,
-    )
+    res, _, _ = md.run(at(0.05, alpha=0.8), particles=400, tracers=4, replicas=4, duration=60,
+                       equilibration=20, key=5)  # fmt: skip
     r = res[0]
     assert abs(r["delta_star"] / float(jg.delta_star(0.8)) - 1) < 0.03
     assert r["theory_delta_star"] == float(jg.delta_star(0.8))
 
 
+@pytest.mark.slow  # three JAX-engine compiles; by default the same-events test runs the JAX batch
 def test_same_seed_same_trajectory_and_vmap_equals_separate_runs():
     p = at(0.2, mass_ratio=2.0, lam=2.0)
     config = md.make_config(p, particles=120, tracers=2, max_lag=20)
@@ -221,6 +211,7 @@ def test_numba_engine_processes_the_same_events_as_the_jax_loop():
     )
 
 
+@pytest.mark.slow  # a config of its own to compile; .ci/run runs it
 def test_numba_engine_stops_a_replica_whose_cell_overflows():
     p = at(0.4)
     config = md.make_config(p, particles=200, tracers=2, occupancy=4, capacity=6)
@@ -477,6 +468,7 @@ def test_radial_profiles_of_a_uniform_gas_are_flat():
         assert np.all(np.abs(x) < 5.0) and np.mean(x**2) < 2.0, (name, x)
 
 
+@pytest.mark.slow  # a JAX-engine compile; by default the profiles are checked against closed forms
 def test_numba_profiles_from_the_cells_in_reach_equal_the_jax_profiles():
     """In a box of 31 × 31 cells the numba engine bins only the 9 × 9 cells around each centre
     (12σ of bins); the JAX engine bins every gas particle: the same profiles."""

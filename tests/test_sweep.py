@@ -81,7 +81,7 @@ print(json.dumps({k: ds[k].values.ravel().tolist() for k in jg.KEYS}))
 """
 
 
-def test_four_host_devices_give_identical_results():
+def test_four_host_devices_agree_to_the_last_ulps():
     base = dict(alpha0=0.8, size_ratio=2.0, lam=0.5, gstar=-1.0)
     out = subprocess.run(
         [sys.executable, "-c", FOUR_DEVICES, json.dumps(AXES), json.dumps(base)],
@@ -96,5 +96,7 @@ def test_four_host_devices_give_identical_results():
     )
     four = json.loads(out.stdout)
     one = jg.sweep(jg.coefficients, jg.Params(**base), chunk_size=10, **AXES)
-    for key in jg.KEYS:
-        np.testing.assert_array_equal(np.asarray(four[key]), one[key].values.ravel(), err_msg=key)
+    for key in jg.KEYS:  # to the last ulps: XLA may fuse a multiply-add differently per shard
+        np.testing.assert_allclose(
+            np.asarray(four[key]), one[key].values.ravel(), rtol=1e-14, atol=0, err_msg=key
+        )
