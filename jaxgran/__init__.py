@@ -42,7 +42,7 @@ from .gas import (
 )
 from .params import FIELDS, Params
 from .segregation import segregation_sign, thermal_diffusion_factor
-from .sim import column, dsmc, md
+from .sim import RunSettings, column, dsmc, md
 from .theory import DESCRIPTIONS, KEYS, Coefficients, coefficients
 from .tracer import (
     chi0,
@@ -129,6 +129,7 @@ __all__ = [
     "collisions",
     "column",
     "dsmc",
+    "RunSettings",
     "dp_dT",
     "dpressure_dphi",
     "DT",
