@@ -25,7 +25,7 @@ pytestmark = pytest.mark.xdist_group("campaign")  # one worker runs them all, on
 TIMING = ("wall_s", "startup_s", "equilibration_s", "collisions_per_s")  # differ run to run
 # max-lag fixed: every plan here has one Config (lag grid), so the workers compile once
 SMALL = dict(alpha=0.8, density=0.1, particles=200, tracers=20, replicas=2, max_lag=2.5)
-PLAN = dict(method="dsmc", seed=1, fixed={**SMALL, "collision-times": 5.0},
+PLAN = dict(method="dsmc", seed=1, fixed={**SMALL, "duration": 5.0},
             grid={"mass-ratio": [0.5, 2.0], "size_ratio": [1.0, 1.5]})  # fmt: skip
 
 
@@ -142,24 +142,22 @@ def test_rerun_skips_and_corrupted_files_are_recomputed(client, done, tmp_path):
             np.testing.assert_array_equal(arrays[name], x)
 
 
-def test_interrupted_campaign_rerun_gives_the_same_dataset(client, done, tmp_path):
+def test_interrupted_campaign_rerun_gives_the_same_dataset(client, done, tmp_path, monkeypatch):
+    """A Ctrl-C as the first result comes in, then the same command again. The interrupt is
+    raised where the campaign counts a result (a real SIGINT from a thread, sent when the first
+    file appeared, was at times never raised in the campaign under load)."""
+    execute = importlib.import_module("jaxgran.campaign.execute")  # the module, not the function
     store = tmp_path / "store"
     seen = []
 
-    def interrupt_after_the_first_result():
-        t0 = time.time()
-        while not st.results(store) and time.time() - t0 < 120:
-            time.sleep(0.005)
+    def interrupt(meter, failed):
         seen.append(len(st.results(store)))
-        os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C
+        raise KeyboardInterrupt
 
-    watcher = threading.Thread(target=interrupt_after_the_first_result, daemon=True)
-    watcher.start()
-    with pytest.raises(KeyboardInterrupt):
+    with monkeypatch.context() as patch, pytest.raises(KeyboardInterrupt):
+        patch.setattr(execute._Progress, "update", interrupt)
         jg.campaign.run(PLAN, store, client, progress=False)
-        time.sleep(10)  # not reached unless every task finished before the interrupt
-    watcher.join()
-    assert seen[0] < 4
+    assert 1 <= seen[0] < 4
     rerun = jg.campaign.run(PLAN, store, client, progress=False)
     assert rerun["failed"] == 0 and rerun["ran"] + rerun["skipped"] == 4 and rerun["ran"] >= 1
     assert _dataset(store).identical(_dataset(done[0]))
@@ -292,7 +290,7 @@ BAD = {
     "out of domain": ("[grid]\nmass-ratio = [1.0, -2.0]", "at mass_ratio=-2.0"),
     "not TOML": ("alpha = = 1", "plan"),
     "a run option": ("kick = true", "kick=True (tracers that kick their partners) needs tracers"),
-    "too short": ("collision-times = 0.001", "too short for an MSD of two lags"),
+    "too short": ("duration = 0.001", "too short for an MSD of two lags"),
 }
 
 
@@ -327,7 +325,7 @@ def test_killed_worker_campaign_completes_with_the_same_results(client, tmp_path
     a worker from its checkpoint, the campaign completes, and every result is the sequential
     run's, in one whole file per task. Last: the killed worker restarts cold."""
     plan = dict(method="dsmc", seed=3, checkpoint=True,
-                fixed={**SMALL, "collision-times": 30.0, "chunk-collisions": 2.0},
+                fixed={**SMALL, "duration": 30.0, "chunk": 2.0},
                 grid={"mass-ratio": [0.5, 1.0, 2.0]})  # fmt: skip
     tasks = jg.campaign.tasks(plan)
     killed = []

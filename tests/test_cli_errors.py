@@ -14,7 +14,7 @@ MD = ["md", "--alpha", "0.8", "--density", "0.1", "--particles", "50", "--tracer
 SEG = ["segregation", "--alpha", "0.9", "--mass-ratio", "2", "--size-ratio", "1.5",
        "--density", "0.05", "--gravity", "0.1", "--height", "30", "--particles", "300",
        "--tracers", "6", "--replicas", "2", "--equilibration", "2", "--seed", "5",
-       "--json", "--collision-times", "4"]  # fmt: skip
+       "--json", "--duration", "4"]  # fmt: skip
 PHASE = ["phase-diagram", "--alpha", "0.8", "--log", "--out", "{tmp}/x"]
 W, M = "--size-ratio", "--mass-ratio"
 FIT = ["fit", "{rows}", "--target", "D0", "--free", "lam", "--where", "method=MD",
@@ -50,13 +50,13 @@ CASES = [
     ([*PHASE, W, "0.1:1:100000", M, "0.1:1:100000"], "more than this machine"),
     # dsmc
     ([*DSMC, "--particles", "1"], "particles must be >= 2"),
-    ([*DSMC, "--steps-per-collision", "0"], "no longer than the mean collision time"),
+    ([*DSMC, "--steps-per-tau", "0"], "no longer than the mean collision time"),
     ([*DSMC, "--alpha", "1.5"], "alpha must be in (0, 1]"),
     ([*DSMC, "--density", "1.3"], "n_sigma2 must be in"),
-    ([*DSMC, "--collision-times", "inf"], "more than the 1e+09"),
-    ([*DSMC, "--collision-times", "1e30"], "more than the 1e+09"),
-    ([*DSMC, "--collision-times", "0.01"], "too short for an MSD"),
-    ([*DSMC, "--steps-per-collision", "100000000"], "[1, 10000]"),
+    ([*DSMC, "--duration", "inf"], "more than the 1e+09"),
+    ([*DSMC, "--duration", "1e30"], "more than the 1e+09"),
+    ([*DSMC, "--duration", "0.01"], "too short for an MSD"),
+    ([*DSMC, "--steps-per-tau", "100000000"], "[1, 10000]"),
     ([*DSMC, "--seed", str(2**40)], "the seed must be in [0, 2^32)"),
     ([*DSMC, "--particles", "1000000000"], "more than this machine"),
     # md

@@ -167,14 +167,14 @@ def barometric_profile(y, n_start, T, g):
     [
         # identical elastic disks: equilibrium, s = 1, T flat, the gas barometric by the EOS
         ("equal", dict(alpha=1.0), dict(n=0.15, gravity=0.15, height=30.0, tracers=20,
-                                        collision_times=300.0)),  # fmt: skip
+                                        duration=300.0)),  # fmt: skip
         # a heavy, large elastic tracer: s = mu xi - phi d(mu0/T)/dphi (Eq. 4.13)
         ("heavy", dict(alpha=1.0, mass_ratio=4.0, size_ratio=2.0),
-         dict(n=0.1, gravity=0.019, height=100.0, tracers=10, collision_times=800.0)),
+         dict(n=0.1, gravity=0.019, height=100.0, tracers=10, duration=800.0)),
         # dilute and inelastic: the barometric law of the tracers' own temperature, with the
         # gas's own T gradient (Eq. 6.2.1 with D_T*)
         ("dilute", dict(alpha=0.8, mass_ratio=2.0),
-         dict(n=0.02, gravity=0.02, height=150.0, tracers=20, collision_times=200.0)),
+         dict(n=0.02, gravity=0.02, height=150.0, tracers=20, duration=200.0)),
     ],
 )  # fmt: skip
 def test_the_md_slope_against_exact_limits(case, kw, run):

@@ -203,7 +203,7 @@ def test_numba_and_jax_engines_agree_in_distribution():
     per-replica γ0, Δ*, a2, D0* and collision frequency agree within 3 standard errors of
     their difference (five quantities at 2σ would fail one honest run in four)."""
     p = dilute(0.2, alpha=0.7, size_ratio=1.5, mass_ratio=2.0, lam=2.0)
-    kw = dict(particles=400, tracers=64, replicas=12, collision_times=80, equilibration=10, key=1)
+    kw = dict(particles=400, tracers=64, replicas=12, duration=80, equilibration=10, key=1)
     names = ("gamma0", "delta_star", "a2", "D0", "collision_frequency")
     per = {}
     for engine in ENGINES:
@@ -247,7 +247,7 @@ def test_elastic_tracer_diffusion_matches_first_sonine(engine):
         particles=500,
         tracers=4000,
         replicas=8,  # (four seeds: +1.8…+3.1% ± 0.6%; with 2 replicas of 400 τ, ± 1%)
-        collision_times=200,
+        duration=200,
         equilibration=5,
         engine=engine,
     )
@@ -294,7 +294,7 @@ def test_numba_batch_equals_separate_runs_and_same_seed_same_numbers():
 
 def test_vectorized_over_parameter_points():
     p = dilute(alpha=jnp.array([0.6, 1.0]), lam=jnp.array([4.0, 1.0]))
-    res, _, _ = dsmc.run(p, particles=200, tracers=16, collision_times=10, equilibration=2)
+    res, _, _ = dsmc.run(p, particles=200, tracers=16, duration=10, equilibration=2)
     assert len(res) == 2 and res[1]["delta_star"] == 0.0 and res[0]["delta_star"] > 0.2
 
 
@@ -303,7 +303,7 @@ def test_vectorized_over_parameter_points():
     [
         (dict(particles=1), "particles must be >= 2"),
         (dict(tracers=0), "tracers must be >= 1"),
-        (dict(steps_per_collision=0), "no longer than the mean collision time"),
+        (dict(steps_per_tau=0), "no longer than the mean collision time"),
         (dict(kick=True, tracers=4), "needs tracers = 1"),
         (dict(duration=-1), "duration must be a number of mean free times > 0"),
         (dict(replicas=0), "replicas must be an integer >= 1"),
@@ -319,7 +319,7 @@ def test_bad_input(kw, text):
 
 def test_bad_params():
     with pytest.raises(ValueError, match="alpha must be in"):
-        dsmc.run(dilute(alpha=1.3), particles=50, tracers=8, collision_times=1)
+        dsmc.run(dilute(alpha=1.3), particles=50, tracers=8, duration=1)
 
 
 def test_dsmc_cli_json_and_seed():
@@ -345,7 +345,7 @@ def test_dsmc_cli_json_and_seed():
         "16",
         "--replicas",
         "2",
-        "--collision-times",
+        "--duration",
         "5",
         "--equilibration",
         "1",

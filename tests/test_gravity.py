@@ -142,7 +142,7 @@ def test_elastic_energy_kinetic_plus_potential_is_conserved_over_1e5_events():
 )
 def test_bad_input(kw, text):
     with pytest.raises(ValueError, match=text):
-        md.run(at(0.1), **{**dict(particles=100, tracers=2, collision_times=1), **kw})
+        md.run(at(0.1), **{**dict(particles=100, tracers=2, duration=1), **kw})
 
 
 @pytest.mark.slow  # compiles the settled column's init; .ci/run runs it
@@ -161,8 +161,8 @@ def test_bad_config_and_states_are_refused():
                           np.zeros((3, 2)))  # fmt: skip
 
 
-RUN = dict(particles=120, tracers=2, replicas=2, collision_times=4, equilibration=1,
-           chunk_collisions=1, key=3)  # fmt: skip
+RUN = dict(particles=120, tracers=2, replicas=2, duration=4, equilibration=1,
+           chunk=1, key=3)  # fmt: skip
 
 
 def test_checkpoint_and_resume_in_gravity(tmp_path, monkeypatch):
@@ -203,7 +203,7 @@ def test_profile_blocks_merge_in_pairs_when_full():
 
 def test_profiles_in_y_of_a_run_in_gravity():
     p = at(0.05, alpha=0.8, size_ratio=2.0, mass_ratio=4.0)
-    res, state, config = md.run(p, particles=200, tracers=4, replicas=2, collision_times=4,
+    res, state, config = md.run(p, particles=200, tracers=4, replicas=2, duration=4,
                                 equilibration=1, gravity=0.5, key=2)  # fmt: skip
     r, w = res[0], float(state.model.box[0, 0]) / config.column_bins
     box = float(state.model.box[0, 0])

@@ -19,9 +19,9 @@ from jaxgran._io import atomic
 from jaxgran.sim.checkpoint import load as load_checkpoint
 
 P = jg.Params(alpha=0.8, phi=jg.solid_fraction(0.1))
-SMALL = dict(particles=100, tracers=8, collision_times=4, equilibration=1)
+SMALL = dict(particles=100, tracers=8, duration=4, equilibration=1)
 SMALL_ARGS = ["--alpha", "0.8", "--particles", "100", "--tracers", "8",
-              "--collision-times", "4", "--equilibration", "1"]  # fmt: skip
+              "--duration", "4", "--equilibration", "1"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -71,11 +71,11 @@ def test_library_resume_with_other_options_is_refused(dsmc_checkpoint):
 
 
 def test_extended_resume_equals_the_longer_run(dsmc_checkpoint):
-    """A finished run resumed with more collision_times equals the longer run made on the
+    """A finished run resumed with a longer duration equals the longer run made on the
     checkpoint's lag grid, bit for bit; the options come from the checkpoint."""
     path, _ = dsmc_checkpoint
     lags = tuple(load_checkpoint(path, "dsmc").options["lags"])
-    longer = {**SMALL, "collision_times": 6}
+    longer = {**SMALL, "duration": 6}
     resumed, s1, _ = dsmc.run(P, resume=path, **longer)
     straight, s2, _ = dsmc.run(P, lags=lags, **longer)
     for a, b in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)):
@@ -137,7 +137,7 @@ def test_md_checkpoint_with_other_particles_is_refused(tmp_path):
     """Was a segmentation fault in the numba engine: the state of 100 particles read as 200."""
     path = tmp_path / "m.npz"
     p = P.replace(alpha=0.9)
-    jg.md.run(p, particles=100, tracers=2, collision_times=2, equilibration=1, checkpoint=path)
+    jg.md.run(p, particles=100, tracers=2, duration=2, equilibration=1, checkpoint=path)
     one_line_error(
         run_cli("md", "--resume", str(path), "--particles", "200"), "--particles 200 disagrees"
     )

@@ -16,8 +16,8 @@ from jaxgran.sim.checkpoint import load as load_checkpoint
 
 P = jg.Params(alpha=0.8, phi=jg.solid_fraction(0.1))
 RUNS = dict(  # the runs of test_hardening.py (one process compiles each once)
-    dsmc=(dsmc, P, dict(particles=100, tracers=8, collision_times=4, equilibration=1)),
-    md=(md, P.replace(alpha=0.9), dict(particles=100, tracers=2, collision_times=2,
+    dsmc=(dsmc, P, dict(particles=100, tracers=8, duration=4, equilibration=1)),
+    md=(md, P.replace(alpha=0.9), dict(particles=100, tracers=2, duration=2,
                                        equilibration=1)),
 )  # fmt: skip
 
@@ -140,7 +140,7 @@ def test_a_crafted_checkpoint_is_refused(finished, tmp_path, name, header, leave
     path = crafted(src, tmp_path / "evil.npz", header, leaves, index)
     engine = (header or (lambda h: h))(json.loads(str(np.load(src)["header"])))
     engine = engine.get("options", {}).get("engine", "numba")  # its engine, for the library
-    longer = {**kw, "collision_times": kw["collision_times"] + 1, "engine": engine}
+    longer = {**kw, "duration": kw["duration"] + 1, "engine": engine}
     with pytest.raises(ValueError) as err:
         module.run(p, resume=path, **longer)
     assert text in str(err.value) and len(str(err.value).splitlines()) == 1, str(err.value)
@@ -510,9 +510,23 @@ _JSON = st.recursive(
                                                                   max_size=3),
     max_leaves=6,
 )  # fmt: skip
-_HEADER_KEYS = ["format", "simulator", "done", "leaves", "params", "options", "params.alpha",
-                "params.phi", "options.lags", "options.particles", "options.collision_times",
-                "options.kick", "options.engine", "options.key"]  # fmt: skip
+_HEADER_KEYS = [
+    "format",
+    "simulator",
+    "done",
+    "leaves",
+    "params",
+    "options",
+    "params.alpha",
+    "params.phi",
+    "options.lags",
+    "options.particles",
+    "options.duration",
+    "options.collision_times",
+    "options.kick",
+    "options.engine",
+    "options.key",
+]  # fmt: skip (the old name too: read headers are renamed)
 
 
 @functools.cache
@@ -560,4 +574,4 @@ def test_the_cli_leaves_the_warning_filters_as_they_were(capsys):
 def test_a_given_lag_grid_still_needs_a_run_that_can_finish():
     with pytest.raises(ValueError, match="more than the 1e"):
         jg.dsmc.run(jg.Params(alpha=0.8, phi=0.05), particles=50, tracers=4,
-                    collision_times=float("inf"), lags=(1, 2, 4))  # fmt: skip
+                    duration=float("inf"), lags=(1, 2, 4))  # fmt: skip

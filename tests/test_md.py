@@ -234,9 +234,9 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch,
         particles=120,
         tracers=2,
         replicas=2,
-        collision_times=8,
+        duration=8,
         equilibration=2,
-        chunk_collisions=2,
+        chunk=2,
         key=3,
         engine=engine,
     )
@@ -252,7 +252,7 @@ def test_checkpoint_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch,
 
 def test_vectorized_over_parameter_points():
     p = at(0.1, alpha=jnp.array([0.6, 1.0]), lam=jnp.array([4.0, 1.0]))
-    res, _, _ = md.run(p, particles=120, tracers=2, collision_times=4, equilibration=1,
+    res, _, _ = md.run(p, particles=120, tracers=2, duration=4, equilibration=1,
                        max_lag=2.5)  # fmt: skip
     assert len(res) == 2 and res[1]["delta_star"] == 0.0 and res[0]["delta_star"] > 0.2
     tau = jg.sim.observables.mean_free_time(jg.solid_fraction(0.1))
@@ -296,7 +296,7 @@ def test_md_cli_json_and_seed():
     from conftest import run_cli, run_cli_process
 
     args = ["md", "--alpha", "0.8", "--lam", "2", "--density", "0.2", "--particles", "120",
-            "--tracers", "2", "--replicas", "2", "--collision-times", "3", "--equilibration",
+            "--tracers", "2", "--replicas", "2", "--duration", "3", "--equilibration",
             "1", "--seed", "7", "--json"]  # fmt: skip
     out = run_cli_process(*args)
     assert out.returncode == 0, out.stderr
@@ -333,7 +333,7 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
 
     from jaxgran import figures
 
-    tiny = dict(particles=200, tracers=2, replicas=2, collision_times=6, equilibration=1,
+    tiny = dict(particles=200, tracers=2, replicas=2, duration=6, equilibration=1,
                 max_lag=None)  # fmt: skip
     monkeypatch.setattr(figures.protocols, "MD_DENSITIES_I", (0.1,))
     monkeypatch.setattr(figures.protocols, "MSD_SIZES", ((200, 1), (300, 2)))
@@ -341,15 +341,15 @@ def test_md_figures_write_their_numbers(tmp_path, monkeypatch):
     monkeypatch.setattr(figures.protocols, "MD_DENSITIES_III", (0.1, 0.2))
     # an earlier DSMC run of fig.simcaseI: its rows are kept when only MD is rerun
     figures.fig_simcaseI(str(tmp_path), methods=("DSMC",), particles=100, tracers=8,
-                         replicas=1, collision_times=2, equilibration=1)  # fmt: skip
+                         replicas=1, duration=2, equilibration=1)  # fmt: skip
     dsmc_rows = (tmp_path / "fig.simcaseI.csv").read_text().splitlines()
     figures.fig_simcaseI(str(tmp_path), methods=("MD",), **tiny)
     lines = (tmp_path / "fig.simcaseI.csv").read_text().splitlines()
     assert [x for x in lines if ",DSMC," in x] == dsmc_rows[1:]  # kept verbatim (ints stay ints)
     figures.fig_simcaseIII(str(tmp_path), **tiny)
-    figures.fig_msd(str(tmp_path), **{**tiny, "collision_times": 12})
-    figures.fig_cloud(str(tmp_path), **{**tiny, "collision_times": 12})  # fig.MSD's runs
-    figures.fig_msd_size(str(tmp_path), **{**tiny, "collision_times": 12})
+    figures.fig_msd(str(tmp_path), **{**tiny, "duration": 12})
+    figures.fig_cloud(str(tmp_path), **{**tiny, "duration": 12})  # fig.MSD's runs
+    figures.fig_msd_size(str(tmp_path), **{**tiny, "duration": 12})
     for label in ("fig.simcaseI", "fig.simcaseIII", "fig.MSD", "fig.cloud", "fig.MSD_size"):
         assert (tmp_path / f"{label}.png").stat().st_size > 1000
     one = pd.read_csv(tmp_path / "fig.simcaseI.csv")
@@ -387,7 +387,7 @@ def test_green_kubo_of_an_elastic_gas_equals_the_msd_diffusion():
     averages it there), equals the MSD's D0* within 3 standard errors of their difference over
     replicas (the two come from the same trajectories)."""
     p = at(0.2, alpha=1.0)
-    kw = dict(particles=400, tracers=40, replicas=4, collision_times=60, equilibration=5, key=3)
+    kw = dict(particles=400, tracers=40, replicas=4, duration=60, equilibration=5, key=3)
     (r,), state, config = md.run(p, **kw)
     assert r["vacf_lags"][0] > 0 and r["vacf"][0] > 0.5 * 2 * r["T"]  # C(t) ≈ ⟨v²⟩ e^(−t/τ_v)
     assert abs(r["vacf"][-1]) < 0.05 * r["vacf"][0]  # decorrelated at the longest lag
@@ -452,7 +452,7 @@ def test_radial_profiles_of_a_uniform_gas_are_flat():
     standard errors over the replicas (measured 0.004 ± 0.013; the mean of each sample's
     kurtosis of its 8 tracers gave −0.104 ± 0.010, its bias −1/9)."""
     p = at(0.05, alpha=1.0, lam=4.0)
-    kw = dict(particles=400, tracers=8, replicas=16, collision_times=30, equilibration=2, key=5)
+    kw = dict(particles=400, tracers=8, replicas=16, duration=30, equilibration=2, key=5)
     (r,), _, _ = md.run(p, **kw)
     assert 0 < r["b2_err"] < 0.02 and abs(r["b2"]) < min(5 * r["b2_err"], 0.05), r["b2"]
     assert r["cloud_r"][0] == 1.125 and r["cloud_r"][-1] == 11.875  # contact to 12σ

@@ -154,7 +154,7 @@ def test_converged_theory_matches_the_dsmc():
     order 4, D0* within max(3%, 2σ), γ0 within 1%, the gas and tracer kurtosis within 0.02,
     the gas's c² density within 4 Poisson errors in every bin below c² = 2.4."""
     p = jg.Params(alpha=0.8, size_ratio=0.5, mass_ratio=0.25, phi=jg.solid_fraction(0.1), lam=2.0)
-    (r,), _, _ = jg.dsmc.run(p, replicas=2, collision_times=100, particles=2000, tracers=200, key=1)
+    (r,), _, _ = jg.dsmc.run(p, replicas=2, duration=100, particles=2000, tracers=200, key=1)
     s = sonine.solve(p, 4)
     assert abs(r["D0"] / s.D0 - 1) <= max(0.03, 2 * r["D0_err"] / r["D0"])
     assert abs(r["D0"] / s.D0_1 - 1) > 0.1  # the first-Sonine miss this corrects
