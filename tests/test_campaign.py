@@ -145,7 +145,7 @@ def test_rerun_skips_and_corrupted_files_are_recomputed(client, done, tmp_path):
 def test_interrupted_campaign_rerun_gives_the_same_dataset(client, done, tmp_path, monkeypatch):
     """A Ctrl-C as the first result comes in, then the same command again. The interrupt is
     raised where the campaign counts a result (a real SIGINT from a thread, sent when the first
-    file appeared, was at times never raised in the campaign under load)."""
+    file appeared, at times never reached the campaign in an xdist worker)."""
     execute = importlib.import_module("jaxgran.campaign.execute")  # the module, not the function
     store = tmp_path / "store"
     seen = []
@@ -159,7 +159,9 @@ def test_interrupted_campaign_rerun_gives_the_same_dataset(client, done, tmp_pat
         jg.campaign.run(PLAN, store, client, progress=False)
     assert 1 <= seen[0] < 4
     rerun = jg.campaign.run(PLAN, store, client, progress=False)
-    assert rerun["failed"] == 0 and rerun["ran"] + rerun["skipped"] == 4 and rerun["ran"] >= 1
+    # the tasks already on the workers finish (their files are whole) and are then skipped
+    assert rerun["failed"] == 0 and rerun["ran"] + rerun["skipped"] == 4
+    assert rerun["skipped"] >= seen[0]
     assert _dataset(store).identical(_dataset(done[0]))
     assert _result_files(store) == _result_files(done[0]) and not _temporaries(store)
 
