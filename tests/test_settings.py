@@ -126,9 +126,13 @@ def test_old_campaign_names_warn_and_mean_the_same():
     from jaxgran.campaign import plan
 
     fixed = dict(alpha=0.8, density=0.1, particles=100, tracers=2, max_lag=1.0)
-    with pytest.warns(DeprecationWarning, match="fixed.collision-times is deprecated"):
+    with pytest.warns(DeprecationWarning) as caught:
         old = plan.read(dict(method="md", fixed={**fixed, "collision-times": 4.0,
                                                  "samples-per-collision": 5}))  # fmt: skip
+    assert sorted(str(w.message) for w in caught) == [
+        "fixed.collision-times is deprecated: use fixed.duration",
+        "fixed.samples-per-collision is deprecated: use fixed.samples-per-tau",
+    ]
     new = plan.read(dict(method="md", fixed={**fixed, "duration": 4.0, "samples_per_tau": 5}))
     assert old == new and plan.tasks(old)[0].key == plan.tasks(new)[0].key
 

@@ -152,9 +152,11 @@ def _names(table, raw, allowed) -> dict:
     for name, value in given.items():
         canonical = name.replace("-", "_")
         if canonical in renamed:
-            warnings.warn(f"{table}.{name} is deprecated: use {renamed[canonical]}",
+            new = renamed[canonical]  # named as the plan spells its keys (dashes or not)
+            shown = new.replace("_", "-") if "-" in name else new
+            warnings.warn(f"{table}.{name} is deprecated: use {table}.{shown}",
                           DeprecationWarning, stacklevel=2)  # fmt: skip
-            canonical = renamed[canonical]
+            canonical = new
         if canonical == "seed":
             raise ValueError(f"{table}.seed: the seed is the plan's (top-level seed = N); each "
                              "task's seed is derived from it and the point")  # fmt: skip
