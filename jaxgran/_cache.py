@@ -3,8 +3,10 @@ command loads its compiled programs instead of compiling them again.
 
 JAX keys each entry by the program (its HLO), the jax/jaxlib versions, the backend and the
 compile options, so an entry made by another version or another program is never used: a
-stale cache is only a cache that misses (and entries unused for long go first once it holds
-``MAX_BYTES``). numba keeps its own cache beside the package's source (``cache=True``).
+stale cache is only a cache that misses. Nothing is evicted (JAX's default): its LRU eviction
+scans the whole folder at every write (a cold, compile-heavy run took ~1.5× as long); the
+folder (a few MB per command) can be deleted at any time. numba keeps its own cache beside
+the package's source (``cache=True``).
 
 On by default in the CLI (``jaxgran figures`` included); in Python, call
 :func:`enable_compilation_cache`. ``JAXGRAN_NO_CACHE=1`` turns it off, ``JAXGRAN_CACHE_DIR``
@@ -18,9 +20,6 @@ import sys
 import tempfile
 
 __all__ = ["cache_dir", "enable_compilation_cache"]
-
-MAX_BYTES = 2**30
-"""Size above which JAX evicts the least recently used entries."""
 
 
 def cache_dir() -> str:
@@ -54,5 +53,4 @@ def enable_compilation_cache(path: str | None = None) -> str | None:
     # every program, however quick to compile: the CLI's are many small ones
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    jax.config.update("jax_compilation_cache_max_size", MAX_BYTES)
     return path

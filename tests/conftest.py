@@ -13,15 +13,19 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 # the commands the tests run share one compilation cache, not the user's (test_cache makes its own)
 os.environ.setdefault("JAXGRAN_CACHE_DIR", os.path.join(tempfile.gettempdir(), "jaxgran-tests"))
+# the numba engines' test build (jaxgran.sim.numba_views.INLINE: the same arithmetic, compiled in
+# a quarter of the time; .ci/run's slow checks run the default build), in a numba cache of its own
+INLINE = os.environ.setdefault("JAXGRAN_NUMBA_INLINE", "never")
+os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"jaxgran-tests-numba-{INLINE}")
 
 import jaxgran as jg  # noqa: E402
 
 # the two xdist workers and the CLI's subprocesses load what another has compiled
 jg.enable_compilation_cache()
 
-# One tiny run of each numba engine, so that numba's own cache (beside the sources) is written
-# once before the workers start: on a fresh clone each worker, CLI subprocess and Dask worker
-# compiled the MD engine again (~60 s each at load 2, the DSMC's ~20 s).
+# One tiny run of each numba engine, so that numba's cache is written once before the workers
+# start: on a fresh clone each worker, CLI subprocess and Dask worker compiled the MD engine
+# again (~60 s each at load 2 in the default build, the DSMC's ~20 s).
 WARM_NUMBA = """
 import jax, jaxgran as jg
 from jaxgran import {0}
@@ -35,7 +39,15 @@ c = {0}.make_config(p, particles=20, tracers=2, max_lag=4)
 def pytest_configure(config):
     if hasattr(config, "workerinput"):  # an xdist worker: the controller has warmed the caches
         return
+    from numba.core.caching import _CacheLocator
+
     sim = os.path.join(os.path.dirname(jg.__file__), "sim")
+
+    def cached(m):  # numba's cache folder for the engine's source
+        source = os.path.join(sim, m, "numba_engine.py")
+        folder = _CacheLocator.get_suitable_cache_subpath(source)
+        return glob.glob(os.path.join(os.environ["NUMBA_CACHE_DIR"], folder, "*.nbi"))
+
     warming = [
         subprocess.Popen(
             [sys.executable, "-c", WARM_NUMBA.format(m)],
@@ -43,7 +55,7 @@ def pytest_configure(config):
             stderr=subprocess.DEVNULL,
         )
         for m in ("md", "dsmc")
-        if not glob.glob(os.path.join(sim, m, "__pycache__", "*.nbi"))
+        if not cached(m)
     ]
     for process in warming:  # a failure here shows again in the tests that run the engine
         process.wait()

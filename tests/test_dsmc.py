@@ -470,6 +470,18 @@ def test_one_engine_registry_and_one_default_rule(monkeypatch):
         engines.check_engine("cuda")
 
 
+def test_the_numba_build_setting_is_checked(monkeypatch):
+    import importlib
+
+    from jaxgran.sim import numba_views
+
+    monkeypatch.setenv("JAXGRAN_NUMBA_INLINE", "sometimes")
+    with pytest.raises(ValueError, match="JAXGRAN_NUMBA_INLINE must be 'always' or 'never'"):
+        importlib.reload(numba_views)
+    monkeypatch.setenv("JAXGRAN_NUMBA_INLINE", "always")
+    assert importlib.reload(numba_views).INLINE == "always"
+
+
 def test_numba_views_are_the_state_fields():
     """The numba engines' replica views are generated from the states' dataclasses: every
     leaf of a DSMC state (the model's as Constants), an MD state's particles and events; two

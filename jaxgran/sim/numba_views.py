@@ -11,9 +11,19 @@ should be cleared (``__pycache__/*.nb[ic]`` beside ``numba_engine.py``, and the 
 from __future__ import annotations
 
 import dataclasses
+import os
 import typing
 
 import numba
+
+INLINE = os.environ.get("JAXGRAN_NUMBA_INLINE", "always")
+"""numba's ``inline`` option for the engines' small functions, from the environment variable
+``JAXGRAN_NUMBA_INLINE``: ``"always"`` (the default: the pieces of an MD event make one loop,
+~6% faster) or ``"never"`` (the same arithmetic, each piece a call that LLVM may inline; the MD
+engine compiles in ~35 s instead of ~130 s: the test suite's build, in a numba cache of its
+own, as numba's cache does not tell the two apart)."""
+if INLINE not in ("always", "never"):
+    raise ValueError(f"JAXGRAN_NUMBA_INLINE must be 'always' or 'never', got {INLINE!r}")
 
 
 def leaves(cls, parts=None, prefix=None) -> dict[str, tuple[str, ...]]:

@@ -30,15 +30,15 @@ from ..observables import kurtosis
 from .state import BINS, C2_MAX, Config, Model, State
 
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy")
-_impulse = _jit(inline="always")(impulse)  # the one collision rule, Eq. (2.2.1bis)
-_kurtosis = _jit(inline="always")(kurtosis)  # the one kurtosis, of .observables
+_impulse = _jit(inline=numba_views.INLINE)(impulse)  # the one collision rule, Eq. (2.2.1bis)
+_kurtosis = _jit(inline=numba_views.INLINE)(kurtosis)  # the one kurtosis, of .observables
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
 _LOW, _S11 = np.uint64(0xFFFFFFFF), np.uint64(11)
 
 
-@_jit(inline="always")
+@_jit(inline=numba_views.INLINE)
 def _mix(z):
     """SplitMix64's output function: a bijection of 64-bit words with full avalanche."""
     z = (z ^ (z >> _S30)) * _M1
@@ -46,20 +46,20 @@ def _mix(z):
     return z ^ (z >> _S31)
 
 
-@_jit(inline="always")
+@_jit(inline=numba_views.INLINE)
 def _word(base, i):
     """The i-th word of the stream that starts at ``base`` (SplitMix64: a Weyl sequence, mixed)."""
     return _mix(base + np.uint64(i + 1) * _GOLDEN)
 
 
-@_jit(inline="always")
+@_jit(inline=numba_views.INLINE)
 def _below(x, n):
     """⌊x n / 2³²⌋ for a 32-bit x: uniform on 0..n−1 to within n/2³² (like the JAX engine's
     modulo)."""
     return np.int64((x * np.uint64(n)) >> _S32)
 
 
-@_jit(inline="always")
+@_jit(inline=numba_views.INLINE)
 def _candidate(vel, a, b, r, w, alpha, delta, M, Mb, N, acc):
     """Try candidate (a, b) with u·w = ``r``: accept if r < |g|, then σ̂ from
     Θ(σ̂·g)(σ̂·g) (x = 2r/|g| − 1) and the collision v_a −= M j σ̂, v_b += Mb j σ̂ (Mb = 0:
