@@ -20,7 +20,7 @@ INLINE = os.environ.get("JAXGRAN_NUMBA_INLINE", "always")
 """numba's ``inline`` option for the engines' small functions, from the environment variable
 ``JAXGRAN_NUMBA_INLINE``: ``"always"`` (the default: the pieces of an MD event make one loop,
 ~6% faster) or ``"never"`` (the same arithmetic, each piece a call that LLVM may inline; the MD
-engine compiles in ~35 s instead of ~130 s: the test suite's build, in a numba cache of its
+engine compiles in ~27 s instead of ~135 s: the test suite's build, in a numba cache of its
 own, as numba's cache does not tell the two apart)."""
 if INLINE not in ("always", "never"):
     raise ValueError(f"JAXGRAN_NUMBA_INLINE must be 'always' or 'never', got {INLINE!r}")

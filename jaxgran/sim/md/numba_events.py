@@ -20,7 +20,7 @@ from .state import Health, State, Tally
 # decrefs each array it takes out of a state tuple with an out-of-line call, in pairs that its
 # pruning leaves in branchy loops, and those calls cost more than the event's arithmetic.
 _jit = functools.partial(numba.njit, cache=True, error_model="numpy", _nrt=False)
-_inline = _jit(inline=numba_views.INLINE)  # by numba: the pieces of an event make one loop
+_inline = _jit(inline=numba_views.INLINE)  # by numba (by default): an event is one loop
 _impulse = _inline(impulse)  # the one collision rule, Eq. (2.2.1bis)
 # the one free flight and box (.geometry), compiled for scalars
 _drift = _inline(geometry.drift)
