@@ -142,7 +142,7 @@ def _event(s: State, config: Config, t_stop) -> State:
         .set(e.i, mode="drop"),
         cell=p.cell.at[ci].set(c_new, mode="drop"),
         slot=p.slot.at[ci].set(jnp.where(has_free & (e.slots[0] >= 0), free, C), mode="drop"),
-        image=p.image.at[ci, axis].add(wrap, mode="drop"),
+        image=p.image.at[ci, axis].add(wrap.astype(p.image.dtype), mode="drop"),
         count=p.count.at[jnp.where(collide, pair, P)].add(1, mode="drop"),
     )
     events = _repredict(ev, p1, m, config, e, active)
