@@ -4,9 +4,9 @@ command loads its compiled programs instead of compiling them again.
 JAX keys each entry by the program (its HLO), the jax/jaxlib versions, the backend and the
 compile options, so an entry made by another version or another program is never used: a
 stale cache is only a cache that misses. Nothing is evicted (JAX's default): its LRU eviction
-scans the whole folder at every write (a cold, compile-heavy run took ~1.5× as long); the
-folder (a few MB per command) can be deleted at any time. numba keeps its own cache beside
-the package's source (``cache=True``).
+scans the whole folder at every write, a cost that grows with the square of the entries
+(benchmarks/README.md); the folder (a few MB per command) can be deleted at any time. numba
+keeps its own cache beside the package's source (``cache=True``).
 
 On by default in the CLI (``jaxgran figures`` included); in Python, call
 :func:`enable_compilation_cache`. ``JAXGRAN_NO_CACHE=1`` turns it off, ``JAXGRAN_CACHE_DIR``
