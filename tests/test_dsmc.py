@@ -480,6 +480,8 @@ def test_the_numba_build_setting_is_checked(monkeypatch):
         importlib.reload(numba_views)
     monkeypatch.setenv("JAXGRAN_NUMBA_INLINE", "always")
     assert importlib.reload(numba_views).INLINE == "always"
+    monkeypatch.undo()  # the session's build again, for engines imported after this test
+    importlib.reload(numba_views)
 
 
 def test_numba_views_are_the_state_fields():
