@@ -197,6 +197,29 @@ def test_numba_candidate_kernel_equals_the_jax_rounds(kick):
     np.testing.assert_allclose(acc[4:], tally.speed2, rtol=1e-12)
 
 
+def test_numba_observables_are_the_shared_records_of_its_own_steps():
+    """The numba engine folds its observables inside its step loop (handing its raw samples to
+    the shared records instead ran 1.3-3.6x slower: benchmarks/README.md). What it folds is
+    what the shared ``snapshot`` and ``observe`` (the JAX engine's) record from the same
+    steps: its MSD, running sums, kurtosis and histograms, to round-off."""
+    from jaxgran.sim.dsmc.state import observe, snapshot
+
+    p = dilute(alpha=0.7, lam=2.0)
+    cfg = dsmc.make_config(p, particles=60, tracers=8, max_lag=12, steps_per_collision=4)
+    snap, obs = jax.jit(snapshot, static_argnums=1), jax.jit(observe, static_argnums=1)
+    s = shadow = dsmc.init(p, cfg, jax.random.PRNGKey(3))
+    for k in range(1, 41):
+        s = dsmc.advance(s, cfg, 1, engine="numba")
+        folded = dict(msd=shadow.msd, sums=shadow.sums, distributions=shadow.distributions)
+        shadow = dataclasses.replace(s, **folded)  # the step's particles, the shared records'
+        shadow = obs(snap(shadow, cfg) if k % 4 == 0 else shadow, cfg)
+    assert int(s.tally.collisions_tg) > 20 and float(s.distributions.snapshots) == 10
+    assert float(s.msd.count[-1]) > 0  # the largest lag was recorded
+    records = lambda t: jax.tree_util.tree_leaves((t.msd, t.sums, t.distributions))
+    for x, y in zip(records(s), records(shadow)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-300)
+
+
 @pytest.mark.slow  # long statistics; .ci/run runs it
 def test_numba_and_jax_engines_agree_in_distribution():
     """Whole runs of the two engines (12 replicas each, different random numbers): the
