@@ -409,7 +409,7 @@ def test_dsmc_cli_json_and_seed():
     np.testing.assert_allclose(r["theory_D0"], jg.D0(p), rtol=1e-12)
     assert r["params"] == {**{f: float(getattr(p.resolved(), f)) for f in jg.FIELDS},
                            "n_sigma2": pytest.approx(0.2, rel=1e-14)}  # fmt: skip
-    s = jg.sonine.solve(p, 4)
+    s = jg.sonine.solve(p, 4, transport=False)  # the run's converged theory (one program)
     assert r["theory"] == {"D0": r["theory_D0"], "gamma0": pytest.approx(float(jg.gamma0(p))),
                            "delta_star": pytest.approx(float(jg.delta_star(0.8))),
                            "a2": 0.0, "b2": 0.0}  # fmt: skip

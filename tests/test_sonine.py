@@ -144,7 +144,7 @@ def test_solution_is_a_mapping_and_flags_batches():
 
 def test_unsettled_truncation_is_flagged():
     """A hot, light tracer (λ = 10, μ = 0.01): D0* still moves by several % per order."""
-    s = sonine.solve(jg.Params(alpha=0.5, mass_ratio=0.01, lam=10.0), 3)
+    s = sonine.solve(jg.Params(alpha=0.5, mass_ratio=0.01, lam=10.0), 2, transport=False)
     assert bool(s.converged) and not bool(s.settled)
     assert any("raise the order" in f for f in s.flags)
 
@@ -155,7 +155,7 @@ def test_converged_theory_matches_the_dsmc():
     the gas's c² density within 4 Poisson errors in every bin below c² = 2.4."""
     p = jg.Params(alpha=0.8, size_ratio=0.5, mass_ratio=0.25, phi=jg.solid_fraction(0.1), lam=2.0)
     (r,), _, _ = jg.dsmc.run(p, replicas=2, duration=100, particles=2000, tracers=200, key=1)
-    s = sonine.solve(p, 4)
+    s = sonine.solve(p, 4, transport=False)  # the run's own converged theory (one program)
     assert abs(r["D0"] / s.D0 - 1) <= max(0.03, 2 * r["D0_err"] / r["D0"])
     assert abs(r["D0"] / s.D0_1 - 1) > 0.1  # the first-Sonine miss this corrects
     assert abs(r["gamma0"] / s.gamma0 - 1) < 0.01

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -356,13 +357,15 @@ def _settled_sites(p: Params, config: Config, gamma0, y, key):
     return jnp.concatenate([jax.lax.top_k(weight, config.particles)[1], tracers])
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def init(p: Params, config: Config, key) -> State:
     """Disks on randomly chosen sites of a lattice of about square cells
     (``Config.lattice``), each shifted at random by less than half the room left between
     contact distance and spacing (so no overlap); in gravity the sites are drawn from the
     predicted profiles (:func:`_settled_sites`); gas velocities at the HSS temperature
     T = 1/2 of Eq. (1.17), tracers at γ0 T (Eq. 2.6.2), then the centre-of-mass velocity
-    removed (zero total momentum). Traceable."""
+    removed (zero total momentum). Traceable; one compiled program per config (called op by
+    op it took 3-4 times as long for a new config: benchmarks/README.md)."""
     m = model(p, config)
     N, N0, P = config.particles, config.tracers, config.total
     side = math.ceil(math.sqrt(P))
@@ -399,6 +402,7 @@ def from_positions(p: Params, config: Config, r, v) -> State:
     return state
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def _build(m: Model, config: Config, r, v) -> State:
     G, C, P = config.grid, config.capacity, config.total
     r = jnp.mod(r, jnp.stack([m.box, m.height]))
