@@ -14,8 +14,6 @@ from jaxgran import md
 from jaxgran.sim import column
 from jaxgran.sim.md.state import check_state, wall_gap
 
-init = jax.jit(md.init, static_argnums=1)
-
 
 def at(n_sigma2, **kw):
     return jg.Params(**{"alpha": 1.0, "mass_ratio": 2.0, **kw}, phi=jg.solid_fraction(n_sigma2))
@@ -29,7 +27,7 @@ def test_a_box_of_any_height_between_walls_starts_settled_and_runs():
     assert config.grid > 3 * config.grid_y  # cells of about the same side in a wide box
     np.testing.assert_allclose(float(m.cell_y), 30.0 / config.grid_y)
     assert config.column_bins == 30 and config.lattice[0] * config.lattice[1] >= 408
-    s = init(p, config, jax.random.PRNGKey(0))
+    s = md.init(p, config, jax.random.PRNGKey(0))
     assert float(md.min_gap(s, config)) > 0 and float(wall_gap(s, config)) > 0
     y = np.asarray(md.positions(s))[:, 1]
     # drawn from exp(-G y/xi) (xi ~ 1.1: a mean ~ 8 sigma) and the tracers from n^s, s ~ 2

@@ -18,7 +18,6 @@ from jaxgran.sim.md.state import wall_gap
 
 G = 1.0  # m g σ / T_HSS
 g = 0.5 * G  # in the simulation's units (T_HSS = 1/2)
-init = jax.jit(md.init, static_argnums=1)  # one compilation, not many small ones
 
 
 def at(n_sigma2, **kw):
@@ -113,7 +112,7 @@ def energy(s, config):
 def test_elastic_energy_kinetic_plus_potential_is_conserved_over_1e5_events():
     p = at(0.2, alpha=1.0, alpha0=1.0, size_ratio=1.4, mass_ratio=2.0, lam=3.0)
     config = md.make_config(p, particles=300, tracers=4, gravity=G)
-    s0 = init(p, config, jax.random.PRNGKey(1))
+    s0 = md.init(p, config, jax.random.PRNGKey(1))
     s = md.advance(s0, config, 800, engine="numba")
     t = s.tally
     counts = [int(getattr(t, f)) for f in ("collisions_gg", "collisions_tg", "crossings",
@@ -151,7 +150,7 @@ def test_bad_config_and_states_are_refused():
     with pytest.raises(ValueError, match="gravity needs the walls"):
         md.make_config(p, particles=100, gravity=1.0, walls=False)
     config = md.make_config(p, particles=100, tracers=2, gravity=1.0)
-    s = init(p, config, jax.random.PRNGKey(0))
+    s = md.init(p, config, jax.random.PRNGKey(0))
     for run in (lambda: md.step(s, config), lambda: md.advance(s, config, 1, engine="jax")):
         with pytest.raises(ValueError, match="the JAX engine runs the periodic box only"):
             run()

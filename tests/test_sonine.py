@@ -95,7 +95,7 @@ def test_rules_are_exact():
 
 def test_gradients_match_finite_differences():
     p = POINTS[0]
-    f = jax.jit(lambda q: sonine.solve(q, 2, transport=False).D0)
+    f = lambda q: sonine.solve(q, 2, transport=False).D0  # solve is compiled: no jit around it
     grad = jax.grad(f)(p)
     for name in ("alpha", "mass_ratio", "lam"):
         h = 1e-5
@@ -106,7 +106,7 @@ def test_gradients_match_finite_differences():
 def test_vmap_equals_loop_and_float32():
     pts = POINTS[:2]
     batch = jax.tree_util.tree_map(lambda *x: jnp.asarray(x), *pts)
-    solve = jax.jit(lambda q: sonine.solve(q, 2, transport=False))
+    solve = lambda q: sonine.solve(q, 2, transport=False)  # solve is compiled
     out = jax.vmap(solve)(batch)
     for k, q in enumerate(pts):
         s = solve(q)
