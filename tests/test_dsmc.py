@@ -217,7 +217,7 @@ def test_numba_observables_are_the_shared_records_of_its_own_steps():
     assert float(s.msd.count[-1]) > 0  # the largest lag was recorded
     records = lambda t: jax.tree_util.tree_leaves((t.msd, t.sums, t.distributions))
     for x, y in zip(records(s), records(shadow)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-300)
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13)
 
 
 @pytest.mark.slow  # long statistics; .ci/run runs it

@@ -364,8 +364,8 @@ def init(p: Params, config: Config, key) -> State:
     contact distance and spacing (so no overlap); in gravity the sites are drawn from the
     predicted profiles (:func:`_settled_sites`); gas velocities at the HSS temperature
     T = 1/2 of Eq. (1.17), tracers at γ0 T (Eq. 2.6.2), then the centre-of-mass velocity
-    removed (zero total momentum). Traceable; one compiled program per config (called op by
-    op it took 3-4 times as long for a new config: benchmarks/README.md)."""
+    removed (zero total momentum). Traceable; compiled once per config (op by op, a new
+    config compiled each of its operations: benchmarks/README.md)."""
     m = model(p, config)
     N, N0, P = config.particles, config.tracers, config.total
     side = math.ceil(math.sqrt(P))
