@@ -19,9 +19,9 @@ import numba
 INLINE = os.environ.get("JAXGRAN_NUMBA_INLINE", "always")
 """numba's ``inline`` option for the engines' small functions, from the environment variable
 ``JAXGRAN_NUMBA_INLINE``: ``"always"`` (the default: the pieces of an MD event make one loop,
-~6% faster) or ``"never"`` (the same arithmetic, each piece a call that LLVM may inline; the MD
-engine compiles in ~27 s instead of ~135 s: the test suite's build, in a numba cache of its
-own, as numba's cache does not tell the two apart)."""
+which runs a little faster) or ``"never"`` (the same arithmetic, each piece a call that LLVM
+may inline, compiled in a fraction of the time: the test suite's build, in a numba cache of its
+own, as numba's cache does not tell the two apart; timings in benchmarks/README.md)."""
 if INLINE not in ("always", "never"):
     raise ValueError(f"JAXGRAN_NUMBA_INLINE must be 'always' or 'never', got {INLINE!r}")
 
